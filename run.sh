@@ -1,0 +1,63 @@
+#!/usr/bin/env bash
+# One entry point for users and CI. It installs what is missing (Debian packages for headless
+# EGL rendering and open3d, a virtual environment with environment.txt and the package), is
+# quick when all is there, then runs:
+#   bash run.sh             the main job: the bundled sample dive, end to end
+#   bash run.sh test        the tests, snakemake --lint, snakefmt and ruff
+#   bash run.sh CMD ...     any command inside the environment (e.g. snakemake -n)
+set -euo pipefail
+cd "$(dirname "$0")"
+
+VENV=${POSEIDON_VENV:-.venv}
+APT_PACKAGES=(libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri libusb-1.0-0 libgomp1)
+
+ensure_system() {
+    local missing=() p
+    for p in "${APT_PACKAGES[@]}"; do
+        dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "ok installed" || missing+=("$p")
+    done
+    if ! command -v python3 >/dev/null; then missing+=(python3 python3-venv python3-pip); fi
+    if command -v python3 >/dev/null && ! python3 -c "import venv, ensurepip" 2>/dev/null; then
+        missing+=(python3-venv)
+    fi
+    if [ ${#missing[@]} -gt 0 ]; then
+        echo "run.sh: installing Debian packages: ${missing[*]}" >&2
+        apt-get update -qq
+        DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "${missing[@]}"
+    fi
+}
+
+ensure_venv() {
+    local want have=""
+    want=$(cat environment.txt pyproject.toml | sha256sum | cut -d' ' -f1)
+    [ -f "$VENV/.poseidon-installed" ] && have=$(cat "$VENV/.poseidon-installed")
+    if [ "$want" != "$have" ]; then
+        echo "run.sh: installing the Python environment in $VENV" >&2
+        [ -x "$VENV/bin/python" ] || python3 -m venv "$VENV"
+        "$VENV/bin/pip" install -q -r environment.txt
+        "$VENV/bin/pip" install -q --no-deps -e .
+        echo "$want" > "$VENV/.poseidon-installed"
+    fi
+}
+
+ensure_system
+ensure_venv
+export PATH="$PWD/$VENV/bin:$PATH"
+export PYOPENGL_PLATFORM=egl
+
+case "${1:-run}" in
+    run)
+        snakemake --cores 2
+        ;;
+    test)
+        shift
+        pytest -q "$@"
+        snakemake --lint
+        snakefmt --check Snakefile workflow/rules
+        ruff check .
+        ruff format --check .
+        ;;
+    *)
+        exec "$@"
+        ;;
+esac

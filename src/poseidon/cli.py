@@ -1,0 +1,87 @@
+"""The ``poseidon`` command: check dives, make synthetic dives, rebuild the CAD models."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+
+def _validate(args: argparse.Namespace) -> int:
+    from poseidon.dive import DiveError, load_dive
+
+    status = 0
+    for root in args.dives:
+        try:
+            dive = load_dive(root, args.registry)
+        except DiveError as exc:
+            print(f"{root}: cannot be read\n{exc}", file=sys.stderr)
+            status = 1
+            continue
+        print(f"{dive.name} ({root}): {len(dive.objects)} object(s) ready")
+        for oid, why in dive.skipped.items():
+            print(f"  skipped {oid}: {why}")
+            status = 1
+    return status
+
+
+def _synth(args: argparse.Namespace) -> int:
+    from poseidon.synth import generate_dive
+
+    models = args.models.split(",") if args.models else None
+    out = generate_dive(
+        Path(args.out),
+        seed=args.seed,
+        n_objects=args.objects,
+        difficulty=args.difficulty,
+        n_frames=args.frames,
+        width=args.width,
+        height=args.height,
+        models=models,
+        name=args.name,
+    )
+    print(out)
+    return 0
+
+
+def _make_cad(args: argparse.Namespace) -> int:
+    from poseidon.cadgen import write_registry
+
+    write_registry(Path(args.out))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="poseidon", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("validate", help="check dive folders against the dive format")
+    p.add_argument("dives", nargs="+", help="dive folders (each with dive.yaml, objects.csv)")
+    p.add_argument("--registry", default=None, help="CAD registry (default: resources/cad)")
+    p.set_defaults(func=_validate)
+
+    p = sub.add_parser("synth", help="render a synthetic survey dive with ground truth")
+    p.add_argument("--out", required=True, help="dive folder to write")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--objects", type=int, default=3)
+    p.add_argument("--difficulty", choices=["easy", "normal", "hard"], default="normal")
+    p.add_argument("--frames", type=int, default=None, help="frames per clip (default 30-60)")
+    p.add_argument("--width", type=int, default=1280)
+    p.add_argument("--height", type=int, default=720)
+    p.add_argument("--models", default=None, help="comma-separated CAD model names")
+    p.add_argument("--name", default=None, help="dive name (default from the seed)")
+    p.set_defaults(func=_synth)
+
+    p = sub.add_parser("make-cad", help="rebuild the CAD models and models.yaml")
+    p.add_argument("--out", default="resources/cad")
+    p.set_defaults(func=_make_cad)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

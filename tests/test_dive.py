@@ -1,0 +1,156 @@
+"""The dive loader refuses bad input with a message naming the file, key and expectation."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import yaml
+
+from conftest import write_dive
+from poseidon.dive import DiveError, load_dive
+
+
+def _skip_reason(root, oid="obj_a"):
+    dive = load_dive(root)
+    assert oid in dive.skipped, f"{oid} was not skipped: {dive.skipped}"
+    assert set(dive.objects) == {"obj_b"}, "the other object must still run"
+    return dive.skipped[oid]
+
+
+def test_valid_dive_loads(dive_dir):
+    dive = load_dive(dive_dir)
+    assert dive.name == "d1"
+    assert sorted(dive.objects) == ["obj_a", "obj_b"]
+    assert dive.skipped == {}
+    obj = dive.objects["obj_a"]
+    assert [p.name for p in obj.frames] == ["000001.png", "000002.png", "000003.png"]
+    assert obj.cad_model == "barrel" and obj.cad_path.is_file()
+    assert obj.lat == pytest.approx(33.60) and obj.lon == pytest.approx(-118.40)
+    assert obj.gt is not None and obj.nav is not None and len(obj.masks) == 3
+    assert obj.manifest()["source"] == "frames"
+
+
+def test_misspelt_column_is_named(dive_dir):
+    csv = dive_dir / "objects.csv"
+    csv.write_text(csv.read_text().replace("cad_model", "cad_modle", 1))
+    with pytest.raises(DiveError) as err:
+        load_dive(dive_dir)
+    msg = str(err.value)
+    assert str(csv) in msg and "'cad_model'" in msg and "cad_modle" in msg
+
+
+def test_missing_column_is_named(dive_dir):
+    csv = dive_dir / "objects.csv"
+    rows = [",".join(line.split(",")[:3] + line.split(",")[4:]) for line in csv.read_text().split()]
+    csv.write_text("\n".join(rows) + "\n")
+    with pytest.raises(DiveError, match=r"missing required column 'lon'"):
+        load_dive(dive_dir)
+
+
+def test_unknown_cad_model_skips_only_that_object(dive_dir):
+    csv = dive_dir / "objects.csv"
+    csv.write_text(csv.read_text().replace("obj_a,barrel", "obj_a,barel", 1))
+    why = _skip_reason(dive_dir)
+    assert "barel" in why and "barrel" in why and "objects.csv" in why
+
+
+def test_latitude_out_of_range(dive_dir):
+    csv = dive_dir / "objects.csv"
+    csv.write_text(csv.read_text().replace("obj_a,barrel,33.60", "obj_a,barrel,95.5", 1))
+    why = _skip_reason(dive_dir)
+    assert "objects.csv line 2" in why and "'lat'" in why and "95.5" in why and "90" in why
+
+
+def test_non_numeric_latitude(dive_dir):
+    csv = dive_dir / "objects.csv"
+    csv.write_text(csv.read_text().replace("obj_a,barrel,33.60", "obj_a,barrel,north", 1))
+    why = _skip_reason(dive_dir)
+    assert "'lat'" in why and "'north'" in why
+
+
+def test_object_folder_without_frames(dive_dir):
+    for p in (dive_dir / "obj_a" / "frames").iterdir():
+        p.unlink()
+    why = _skip_reason(dive_dir)
+    assert "obj_a/frames" in why and "no frames" in why
+
+
+def test_zero_byte_image(dive_dir):
+    bad = dive_dir / "obj_a" / "frames" / "000002.png"
+    bad.write_bytes(b"")
+    why = _skip_reason(dive_dir)
+    assert str(bad) in why and "zero-byte" in why
+
+
+def test_unreadable_image(dive_dir):
+    bad = dive_dir / "obj_a" / "frames" / "000002.png"
+    bad.write_bytes(b"this is not a png at all" * 10)
+    why = _skip_reason(dive_dir)
+    assert str(bad) in why and "unreadable" in why
+
+
+def test_masks_matching_no_frame(dive_dir):
+    masks = dive_dir / "obj_a" / "masks"
+    (masks / "000002.png").rename(masks / "frame_0002.png")
+    why = _skip_reason(dive_dir)
+    assert str(masks) in why and "frame_0002.png" in why and "match no frame" in why
+
+
+def test_gt_matrix_not_rigid(dive_dir):
+    path = dive_dir / "obj_a" / "gt.json"
+    gt = json.loads(path.read_text())
+    gt["frames"]["000002"]["T_obj2cam"][0][0] = 2.0
+    path.write_text(json.dumps(gt))
+    why = _skip_reason(dive_dir)
+    assert str(path) in why and "frames.000002.T_obj2cam" in why and "rigid" in why
+
+
+def test_gt_reflection_refused(dive_dir):
+    path = dive_dir / "obj_a" / "gt.json"
+    gt = json.loads(path.read_text())
+    gt["frames"]["000001"]["T_floor2cam"][2][2] = -1.0
+    path.write_text(json.dumps(gt))
+    assert "reflection" in _skip_reason(dive_dir)
+
+
+def test_nav_latitude_out_of_range(dive_dir):
+    nav = dive_dir / "obj_a" / "nav.csv"
+    nav.write_text(nav.read_text().replace(",33.60,", ",-91,", 1))
+    why = _skip_reason(dive_dir)
+    assert str(nav) in why and "line 2" in why and "'lat'" in why
+
+
+def test_bad_dive_yaml_key(dive_dir):
+    path = dive_dir / "dive.yaml"
+    settings = yaml.safe_load(path.read_text())
+    settings["frame_step_s"] = -1
+    path.write_text(yaml.safe_dump(settings))
+    with pytest.raises(DiveError) as err:
+        load_dive(dive_dir)
+    assert str(path) in str(err.value) and "'frame_step_s'" in str(err.value)
+
+
+def test_missing_dive_yaml(dive_dir):
+    (dive_dir / "dive.yaml").unlink()
+    with pytest.raises(DiveError, match="dive.yaml: file not found"):
+        load_dive(dive_dir)
+
+
+def test_duplicate_object_id(tmp_path):
+    root = write_dive(tmp_path / "d", objects=("obj_a", "obj_b"))
+    csv = root / "objects.csv"
+    csv.write_text(csv.read_text() + "obj_b,barrel,33.6,-118.4,890,\n")
+    dive = load_dive(root)
+    assert "obj_b" in dive.objects
+    assert any("appears twice" in why for why in dive.skipped.values())
+
+
+def test_cad_model_as_mesh_path(dive_dir):
+    import trimesh
+
+    trimesh.creation.box(extents=(0.2, 0.3, 0.5)).export(dive_dir / "crate.ply")
+    csv = dive_dir / "objects.csv"
+    csv.write_text(csv.read_text().replace("obj_a,barrel", "obj_a,crate.ply", 1))
+    obj = load_dive(dive_dir).objects["obj_a"]
+    assert obj.cad_path == dive_dir / "crate.ply"

@@ -1,0 +1,95 @@
+"""The Snakemake DAG: dry runs over hand-made dives, one broken object, two dives at once."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import yaml
+
+from conftest import REPO, write_dive
+
+SNAKEMAKE = str(Path(sys.executable).with_name("snakemake"))
+
+
+def dry_run(tmp_path: Path, dives: list[Path], *extra: str) -> subprocess.CompletedProcess:
+    cfg = tmp_path / "survey.yaml"
+    cfg.write_text(
+        yaml.safe_dump({"dives": [str(d) for d in dives], "results_dir": str(tmp_path / "out")})
+    )
+    cmd = [SNAKEMAKE, "-n", "--nolock", "--quiet", "rules", "--configfile", str(cfg), *extra]
+    return subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=300)
+
+
+def scheduled(proc: subprocess.CompletedProcess) -> dict[str, int]:
+    """Job counts per rule from the dry run's summary table."""
+    counts = {}
+    for line in proc.stdout.splitlines():
+        m = re.match(r"^(\w+)\s+(\d+)$", line.strip())
+        if m and m.group(1) != "total":
+            counts[m.group(1)] = int(m.group(2))
+    return counts
+
+
+def test_two_dives_schedule_every_object(tmp_path):
+    d1 = write_dive(tmp_path / "a", name="dive_a", objects=("o1", "o2"))
+    d2 = write_dive(tmp_path / "b", name="dive_b", objects=("o3", "o4", "o5"))
+    proc = dry_run(tmp_path, [d1, d2])
+    assert proc.returncode == 0, proc.stderr
+    counts = scheduled(proc)
+    assert counts.get("check_dive") == 2
+    assert counts.get("check_object") == 5
+    assert counts.get("all") == 1
+
+
+def test_broken_object_is_reported_and_others_scheduled(tmp_path):
+    d1 = write_dive(tmp_path / "a", name="dive_a", objects=("o1", "o2", "o3"))
+    (d1 / "o2" / "frames" / "000001.png").write_bytes(b"")
+    proc = dry_run(tmp_path, [d1])
+    assert proc.returncode == 0, proc.stderr
+    assert "skipping object o2" in proc.stderr and "zero-byte" in proc.stderr
+    assert scheduled(proc).get("check_object") == 2
+
+
+def test_unreadable_dive_stops_before_any_job(tmp_path):
+    d1 = write_dive(tmp_path / "a", name="dive_a")
+    (d1 / "objects.csv").write_text("object_id,cad_model,lat\nx,barrel,1\n")
+    proc = dry_run(tmp_path, [d1])
+    assert proc.returncode != 0
+    out = proc.stdout + proc.stderr
+    assert "objects.csv" in out and "'lon'" in out
+
+
+def test_duplicate_dive_names_refused(tmp_path):
+    d1 = write_dive(tmp_path / "a", name="same")
+    d2 = write_dive(tmp_path / "b", name="same")
+    proc = dry_run(tmp_path, [d1, d2])
+    assert proc.returncode != 0 and "share the name 'same'" in proc.stdout + proc.stderr
+
+
+def test_bad_config_refused(tmp_path):
+    d1 = write_dive(tmp_path / "a")
+    cfg = tmp_path / "bad.yaml"
+    cfg.write_text(yaml.safe_dump({"dives": [str(d1)], "results_dir": 3}))
+    cmd = [SNAKEMAKE, "-n", "--nolock", "--configfile", str(cfg)]
+    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert proc.returncode != 0 and "results_dir" in proc.stdout + proc.stderr
+
+
+def test_real_run_writes_checked_manifests(tmp_path):
+    d1 = write_dive(tmp_path / "a", name="dive_a", objects=("o1", "o2"))
+    (d1 / "o2" / "gt.json").write_text("{not json")
+    cfg = tmp_path / "survey.yaml"
+    out = tmp_path / "out"
+    cfg.write_text(yaml.safe_dump({"dives": [str(d1)], "results_dir": str(out)}))
+    cmd = [SNAKEMAKE, "--cores", "1", "--nolock", "--configfile", str(cfg)]
+    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    report = yaml.safe_load((out / "dive_a" / "input_report.json").read_text())
+    assert report["objects"] == ["o1"]
+    assert "gt.json" in report["skipped"]["o2"] and "not valid JSON" in report["skipped"]["o2"]
+    manifest = yaml.safe_load((out / "dive_a" / "o1" / "input.json").read_text())
+    assert len(manifest["frames"]) == 3 and manifest["cad_model"] == "barrel"
+    assert not (out / "dive_a" / "o2").exists()

@@ -1,0 +1,87 @@
+# Dive sheets, wildcards and input functions shared by every rule.
+import json
+import sys
+from pathlib import Path
+
+from snakemake.exceptions import WorkflowError
+
+from poseidon.dive import DiveError, load_dive
+
+RESULTS = config["results_dir"]
+NAME = "[A-Za-z0-9][A-Za-z0-9_.-]*"
+
+
+wildcard_constraints:
+    dive=NAME,
+    object=NAME,
+
+
+def _load_dives():
+    """Check every configured dive before any job runs; skipped objects are reported."""
+    dives = {}
+    for root in config["dives"]:
+        try:
+            dive = load_dive(root, config["cad_registry"])
+        except DiveError as exc:
+            raise WorkflowError(f"dive {root} cannot be read:\n{exc}")
+        if dive.name in dives:
+            raise WorkflowError(
+                f"dives {dives[dive.name].root} and {root} share the name '{dive.name}' "
+                "(key 'name' of dive.yaml); results/<name>/ must be unique"
+            )
+        for oid, why in dive.skipped.items():
+            print(
+                f"poseidon: dive {dive.name}: skipping object {oid}: {why}",
+                file=sys.stderr,
+            )
+        dives[dive.name] = dive
+    return dives
+
+
+DIVES = _load_dives()
+
+
+def get_object(wildcards):
+    """The checked input of one object."""
+    return DIVES[wildcards.dive].objects[wildcards.object]
+
+
+def get_object_files(wildcards):
+    """Input files of an object, so a changed frame, mask or label reruns what follows."""
+    obj = get_object(wildcards)
+    files = {
+        "frames": [str(p) for p in obj.frames],
+        "masks": [str(p) for p in obj.masks],
+    }
+    for key in ("video", "nav", "gt"):
+        if getattr(obj, key) is not None:
+            files[key] = str(getattr(obj, key))
+    return files
+
+
+def get_object_manifest(wildcards):
+    return get_object(wildcards).manifest()
+
+
+def get_dive_report(wildcards):
+    return DIVES[wildcards.dive].report()
+
+
+def object_targets(pattern):
+    """``pattern`` (with {dive} and {object}) for every object that passed the checks."""
+    return [
+        pattern.format(dive=d, object=o)
+        for d, dive in DIVES.items()
+        for o in sorted(dive.objects)
+    ]
+
+
+def dive_targets(pattern):
+    return [pattern.format(dive=d) for d in DIVES]
+
+
+def get_all_targets():
+    """What `snakemake` builds by default: every per-dive and per-object product."""
+    return dive_targets(f"{RESULTS}/{{dive}}/input_report.json") + object_targets(
+        f"{RESULTS}/{{dive}}/{{object}}/input.json"
+    )

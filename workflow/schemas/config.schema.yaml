@@ -1,0 +1,34 @@
+$schema: "https://json-schema.org/draft/2020-12/schema"
+description: Configuration of the PoseIDON burial-mapping workflow (config/config.yaml).
+type: object
+properties:
+  dives:
+    description: Dive directories to process (each holds dive.yaml and objects.csv).
+    type: array
+    items: {type: string, minLength: 1}
+    minItems: 1
+  results_dir:
+    description: Folder that receives every output.
+    type: string
+    minLength: 1
+  cad_registry:
+    description: The CAD model registry (models.yaml); cad_model names refer to its entries.
+    type: string
+    minLength: 1
+  sample_dive:
+    description: Parameters of the synthetic sample dive made by `snakemake sample_dive`.
+    type: object
+    properties:
+      out: {type: string, minLength: 1}
+      seed: {type: integer, minimum: 0}
+      objects: {type: integer, minimum: 1}
+      difficulty: {enum: [easy, normal, hard]}
+      frames: {type: [integer, "null"], minimum: 2}
+      width: {type: integer, minimum: 64}
+      height: {type: integer, minimum: 64}
+      models:
+        type: [array, "null"]
+        items: {type: string}
+    required: [out, seed, objects, difficulty, width, height]
+    additionalProperties: false
+required: [dives, results_dir, cad_registry]
