@@ -9,6 +9,7 @@ import pytest
 import trimesh
 
 from poseidon import evaluate as ev
+from poseidon.symmetry import symmetry_transforms
 from poseidon.transforms import apply, invert, make_T
 
 
@@ -37,6 +38,13 @@ def cylinder(radius=0.3, half_height=0.45, n=40):
     return np.concatenate([ring + [0, 0, -half_height], ring + [0, 0, half_height]])
 
 
+Z_CONTINUOUS = {"symmetries_continuous": [{"axis": [0, 0, 1], "offset": [0, 0, 0]}]}
+
+
+def z_rot(angle):
+    return make_T(rot([0, 0, 1], angle), np.zeros(3)).ravel().tolist()
+
+
 # --- MSSD / MSPD / re / te ---------------------------------------------------------------
 
 
@@ -48,7 +56,7 @@ def test_identity_pose_has_zero_errors():
 
 
 def test_four_fold_symmetry_gives_zero_and_identity_only_does_not():
-    syms = ev.rotational_symmetries(4)
+    syms = symmetry_transforms({"symmetries_discrete": [z_rot(k * np.pi / 2) for k in (1, 2, 3)]})
     assert len(syms) == 4
     np.testing.assert_allclose(syms[0], np.eye(4), atol=1e-15)
     R_est = R_GT @ rot([0, 0, 1], np.pi / 2)
@@ -59,9 +67,9 @@ def test_four_fold_symmetry_gives_zero_and_identity_only_does_not():
 
 
 def test_continuous_symmetry_discretised():
-    n = ev.continuous_symmetry_steps()
+    syms = symmetry_transforms(Z_CONTINUOUS, max_step_rad=2 * ev.BOP_MAX_SYM_DISC_STEP)
+    n = len(syms)
     assert n == 315  # ceil(pi / 0.01), BOP's discretisation
-    syms = ev.rotational_symmetries(n)
     pts = cylinder(radius=0.3)
     step = 2 * np.pi / n
     # A multiple of the step is an exact symmetry.
@@ -81,14 +89,16 @@ def test_symmetry_about_offset_axis_and_combined_flip():
     # Cylinder whose axis is the line x=0.5, y=0 (parallel to z).
     offset = np.array([0.5, 0.0, 0.0])
     pts = cylinder() + offset
-    syms = ev.rotational_symmetries(8, offset=offset)
+    syms = symmetry_transforms(
+        {"symmetries_continuous": [{"axis": [0, 0, 1], "offset": offset.tolist()}]}, n_continuous=8
+    )
     R_est = R_GT @ rot([0, 0, 1], 3 * np.pi / 4)
     t_est = T_GT + R_GT @ (offset - rot([0, 0, 1], 3 * np.pi / 4) @ offset)
     assert ev.mssd(R_est, t_est, R_GT, T_GT, pts, syms) == pytest.approx(0.0, abs=1e-12)
     # Barrel: rotations about z combined with an end-over-end flip about x.
     flip = make_T(rot([1, 0, 0], np.pi), np.zeros(3))
-    rings = ev.rotational_symmetries(40)
-    both = ev.combine_symmetries([np.eye(4), flip], rings)
+    rings = symmetry_transforms(Z_CONTINUOUS, n_continuous=40)
+    both = symmetry_transforms({**Z_CONTINUOUS, "symmetries_discrete": [flip]}, n_continuous=40)
     assert len(both) == 80
     pts = cylinder(n=40)
     R_est = R_GT @ rot([1, 0, 0], np.pi) @ rot([0, 0, 1], 2 * np.pi * 5 / 40)

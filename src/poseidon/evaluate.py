@@ -18,7 +18,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from poseidon.transforms import apply, invert, make_T, rotation_angle
+from poseidon.transforms import apply, invert, rotation_angle
 
 # BOP 2019/2020 settings (Hodan et al. 2020, section 2.4). Thresholds are written as
 # integer ratios so that e.g. 0.15 is the nearest double, not 3 * 0.05.
@@ -49,48 +49,6 @@ def mssd_thresholds(diameter: float) -> np.ndarray:
 def mspd_thresholds(image_width: int) -> np.ndarray:
     """MSPD correctness thresholds in pixels, scaled by ``image_width / 640`` as in BOP."""
     return MSPD_THRESHOLDS_PX_640 * (float(image_width) / 640.0)
-
-
-def continuous_symmetry_steps(max_sym_disc_step: float = BOP_MAX_SYM_DISC_STEP) -> int:
-    """Number of rotations BOP uses to discretise a continuous symmetry.
-
-    The vertex farthest from the axis then moves at most ``max_sym_disc_step`` times the
-    diameter between consecutive rotations: ``ceil(pi / max_sym_disc_step)`` (315 for BOP).
-    """
-    return int(np.ceil(np.pi / max_sym_disc_step))
-
-
-def rotational_symmetries(
-    n: int, axis: Sequence[float] = (0.0, 0.0, 1.0), offset: Sequence[float] = (0.0, 0.0, 0.0)
-) -> list[np.ndarray]:
-    """The ``n`` rotations by ``2 pi k / n`` about a line through ``offset`` along ``axis``.
-
-    Returns 4x4 transforms in the object frame, the first being the identity. Use ``n`` = 4
-    for a 4-fold symmetry and ``continuous_symmetry_steps()`` for a continuous one.
-    """
-    if n < 1:
-        raise ValueError(f"need at least one rotation, got n={n}")
-    a = np.asarray(axis, dtype=float)
-    a = a / np.linalg.norm(a)
-    c = np.asarray(offset, dtype=float)
-    cross = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
-    syms = []
-    for k in range(n):
-        angle = 2.0 * np.pi * k / n
-        R = np.eye(3) + np.sin(angle) * cross + (1.0 - np.cos(angle)) * (cross @ cross)
-        syms.append(make_T(R, c - R @ c))
-    return syms
-
-
-def combine_symmetries(
-    discrete: Sequence[np.ndarray], continuous: Sequence[np.ndarray]
-) -> list[np.ndarray]:
-    """All compositions ``C @ D`` of discrete and discretised continuous symmetries.
-
-    Mirrors how BOP combines the two kinds (e.g. a barrel: rotations about its axis times
-    the identity and an end-over-end flip). Both inputs are lists of 4x4 transforms.
-    """
-    return [C @ D for D in discrete for C in continuous]
 
 
 def _as_sym_array(syms: Sequence[np.ndarray]) -> np.ndarray:
