@@ -63,6 +63,23 @@ def get_object_manifest(wildcards):
     return get_object(wildcards).manifest()
 
 
+def get_frames_conf(wildcards):
+    """frames settings of the config, with the dive's sampling step."""
+    step = DIVES[wildcards.dive].settings["frame_step_s"]
+    return {**config["frames"], "frame_step_s": step}
+
+
+def get_overlay_mask(wildcards):
+    """The dive's overlay mask as a list (empty when the dive names none)."""
+    dive = DIVES[wildcards.dive]
+    name = dive.settings.get("overlay_mask")
+    return [str(dive.root / name)] if name else []
+
+
+def get_crop(wildcards):
+    return DIVES[wildcards.dive].settings.get("crop")
+
+
 def get_dive_report(wildcards):
     return DIVES[wildcards.dive].report()
 
@@ -82,6 +99,11 @@ def dive_targets(pattern):
 
 def get_all_targets():
     """What `snakemake` builds by default: every per-dive and per-object product."""
-    return dive_targets(f"{RESULTS}/{{dive}}/input_report.json") + object_targets(
-        f"{RESULTS}/{{dive}}/{{object}}/input.json"
-    )
+    targets = dive_targets(f"{RESULTS}/{{dive}}/input_report.json")
+    for pattern in OBJECT_PRODUCTS:
+        targets += object_targets(pattern)
+    return targets
+
+
+# Per-object products built by default; each rules file adds its own.
+OBJECT_PRODUCTS = [f"{RESULTS}/{{dive}}/{{object}}/input.json"]

@@ -15,6 +15,27 @@ properties:
     description: The CAD model registry (models.yaml); cad_model names refer to its entries.
     type: string
     minLength: 1
+  frames:
+    description: Frame sampling and blur rejection.
+    type: object
+    properties:
+      blur_ratio: {type: number, minimum: 0, maximum: 1}
+      jpeg_quality: {type: integer, minimum: 50, maximum: 100}
+    additionalProperties: false
+  preprocess:
+    description: Crop and overlay inpainting.
+    type: object
+    properties:
+      detect_overlay: {type: boolean}
+      inpaint_radius: {type: integer, minimum: 1}
+      mask_dilate_px: {type: integer, minimum: 0}
+    additionalProperties: false
+  sfm: {type: object}
+  dense: {type: object}
+  segment_cloud: {type: object}
+  segment: {type: object}
+  templates: {type: object}
+  coarse_pose: {type: object}
   sample_dive:
     description: Parameters of the synthetic sample dive made by `snakemake sample_dive`.
     type: object
