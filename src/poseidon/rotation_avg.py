@@ -1,0 +1,77 @@
+"""Symmetry-aware rotation averaging (paper 3.9.2): Markley et al. 2007 inside RANSAC.
+
+Rotations are first moved to their symmetry-equivalent closest to a reference, so that a
+barrel seen as rotated 90 degrees about its axis counts as the same pose; the average is
+the eigenvector of the largest eigenvalue of ``sum q q^T`` (Markley, Cheng, Crassidis and
+Oshman 2007, "Averaging quaternions").
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from poseidon.symmetry import closest_symmetric_rotation
+from poseidon.transforms import rotation_angle
+
+
+def markley_mean(rotations: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
+    """Average of 3x3 rotations (N, 3, 3) as the principal eigenvector of ``sum w q q^T``.
+
+    The outer product makes the result independent of each quaternion's sign.
+    """
+    q = Rotation.from_matrix(np.asarray(rotations, dtype=float)).as_quat()
+    w = np.ones(len(q)) if weights is None else np.asarray(weights, dtype=float)
+    M = (q * w[:, None]).T @ q
+    _, vecs = np.linalg.eigh(M)
+    return Rotation.from_quat(vecs[:, -1]).as_matrix()
+
+
+def align_to(rotations: np.ndarray, R_ref: np.ndarray, symmetries: Mapping) -> np.ndarray:
+    """Each rotation replaced by its symmetry-equivalent closest to ``R_ref``."""
+    return np.stack([closest_symmetric_rotation(R, R_ref, symmetries) for R in rotations])
+
+
+@dataclass
+class RotationFit:
+    R: np.ndarray
+    inliers: np.ndarray
+    aligned: np.ndarray
+    errors: np.ndarray
+
+
+def ransac_rotation(
+    rotations: np.ndarray, symmetries: Mapping, threshold: float = 0.2
+) -> RotationFit:
+    """Average of the largest set of rotations within ``threshold`` radians of each other.
+
+    Every rotation is tried as the hypothesis (the minimal sample is one rotation, so the
+    search is exhaustive); the others are aligned to it through the symmetries and counted
+    as inliers within ``threshold``. The inliers are averaged, re-aligned to that average
+    and averaged again.
+    """
+    rotations = np.asarray(rotations, dtype=float)
+    if len(rotations) == 0:
+        raise ValueError("no rotations to average")
+    best = None
+    for R_ref in rotations:
+        aligned = align_to(rotations, R_ref, symmetries)
+        err = np.array([rotation_angle(R_ref, R) for R in aligned])
+        inl = err < threshold
+        score = (int(inl.sum()), -float(err[inl].sum()))
+        if best is None or score > best[0]:
+            best = (score, R_ref, inl)
+    R_mean = markley_mean(align_to(rotations[best[2]], best[1], symmetries))
+    for _ in range(3):
+        aligned = align_to(rotations, R_mean, symmetries)
+        err = np.array([rotation_angle(R_mean, R) for R in aligned])
+        inl = err < threshold
+        if not inl.any():
+            break
+        R_mean = markley_mean(aligned[inl])
+    aligned = align_to(rotations, R_mean, symmetries)
+    err = np.array([rotation_angle(R_mean, R) for R in aligned])
+    return RotationFit(R_mean, err < threshold, aligned, err)

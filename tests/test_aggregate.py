@@ -1,0 +1,126 @@
+"""Scale from monocular poses, trimmed ICP, and symmetry-aware rotation averaging."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+from scipy.spatial.transform import Rotation
+
+from poseidon.icp import trimmed_icp
+from poseidon.rotation_avg import markley_mean, ransac_rotation
+from poseidon.scale import closed_form_scale, ransac_scale
+from poseidon.transforms import apply, make_T, rotation_angle
+
+BARREL_SYMS = {
+    "symmetries_continuous": [{"axis": [0, 0, 1], "offset": [0, 0, 0]}],
+    "symmetries_discrete": [[1, 0, 0, 0, 0, -1, 0, 0, 0, 0, -1, 0, 0, 0, 0, 1]],
+}
+FOUR_FOLD = {
+    "symmetries_discrete": [
+        make_T(Rotation.from_euler("z", k * 90, degrees=True).as_matrix(), np.zeros(3))
+        .ravel()
+        .tolist()
+        for k in (1, 2, 3)
+    ]
+}
+
+
+def scene(s_true=0.37, n_cams=30, H=5, seed=0):
+    """Camera centres (unscaled) and per-hypothesis a = R_cam2world t_obj2cam (meters)."""
+    rng = np.random.default_rng(seed)
+    centre = np.array([0.4, -0.2, 0.1])
+    ang = np.linspace(0, 2.0, n_cams)
+    cams_m = np.stack([3 * np.cos(ang), 3 * np.sin(ang), 2 + 0.1 * rng.normal(size=n_cams)], 1)
+    b = np.repeat(cams_m / s_true, H, axis=0)
+    a = centre - np.repeat(cams_m, H, axis=0)
+    return a, b, centre
+
+
+def test_closed_form_scale_exact_without_noise():
+    a, b, _ = scene()
+    assert closed_form_scale(a, b) == pytest.approx(0.37, rel=1e-12)
+
+
+def test_closed_form_equals_the_papers_eq3():
+    a, b, _ = scene(H=5)
+    rng = np.random.default_rng(1)
+    a = a + 0.05 * rng.normal(size=a.shape)
+    t_obj = a + b  # the paper's unscaled object translations: t_obj = a + t_cam
+    H, t_cam = 5, b[::5]
+    dc = t_cam - t_cam.mean(0)
+    num = sum(
+        dc[i] @ (t_obj[i * H + j] - t_obj.mean(0)) for i in range(len(t_cam)) for j in range(H)
+    )
+    s_paper = -num / (H * np.sum(dc * dc)) + 1
+    assert closed_form_scale(a, b) == pytest.approx(s_paper, rel=1e-10)
+
+
+def test_ransac_scale_with_40_percent_outliers():
+    a, b, centre = scene()
+    rng = np.random.default_rng(2)
+    a = a + 0.03 * rng.normal(size=a.shape)
+    bad = rng.random(len(a)) < 0.4
+    # monocular failures are mostly range errors: the object placed too far along the ray
+    a[bad] *= rng.uniform(1.2, 2.0, size=(bad.sum(), 1))
+    fit = ransac_scale(a, b, threshold=0.15)
+    assert abs(fit.s / 0.37 - 1) < 0.02
+    assert np.linalg.norm(fit.centre - centre) < 0.05
+    assert (fit.inliers & bad).sum() <= 0.05 * bad.sum()
+    assert fit.inliers[~bad].mean() > 0.9
+    # the plain closed form is pulled away by the outliers
+    assert abs(closed_form_scale(a, b) / 0.37 - 1) > 0.05
+
+
+def test_rotation_average_through_symmetries():
+    rng = np.random.default_rng(3)
+    R_true = Rotation.from_euler("xyz", [0.3, -0.5, 1.1]).as_matrix()
+    copies = []
+    for _ in range(20):
+        noise = Rotation.from_rotvec(rng.normal(scale=0.03, size=3)).as_matrix()
+        spin = Rotation.from_euler("z", rng.uniform(0, 2 * np.pi)).as_matrix()
+        flip = np.diag([1.0, -1, -1]) if rng.random() < 0.5 else np.eye(3)
+        copies.append(R_true @ noise @ spin @ flip)
+    outliers = [Rotation.random(random_state=k).as_matrix() for k in range(6)]
+    fit = ransac_rotation(np.array(copies + outliers), BARREL_SYMS, threshold=0.2)
+    R = fit.R
+    # the axis (z) is what a barrel's pose fixes; compare through the symmetries
+    from poseidon.symmetry import closest_symmetric_rotation
+
+    assert rotation_angle(closest_symmetric_rotation(R, R_true, BARREL_SYMS), R_true) < 0.02
+    assert fit.inliers[:20].all() and fit.inliers[20:].sum() <= 1
+    # without symmetry handling the plain mean of the copies is wrong
+    naive = markley_mean(np.array(copies))
+    assert rotation_angle(closest_symmetric_rotation(naive, R_true, BARREL_SYMS), R_true) > 0.1
+
+
+def test_rotation_average_four_fold():
+    R_true = Rotation.from_euler("xyz", [1.2, 0.1, -0.4]).as_matrix()
+    rng = np.random.default_rng(4)
+    quarter = [Rotation.from_euler("z", 90 * k, degrees=True).as_matrix() for k in range(4)]
+    copies = [
+        R_true @ Rotation.from_rotvec(rng.normal(scale=0.02, size=3)).as_matrix() @ quarter[k % 4]
+        for k in range(12)
+    ]
+    fit = ransac_rotation(np.array(copies), FOUR_FOLD)
+    from poseidon.symmetry import closest_symmetric_rotation
+
+    assert rotation_angle(closest_symmetric_rotation(fit.R, R_true, FOUR_FOLD), R_true) < 0.02
+    assert fit.inliers.all()
+
+
+def test_trimmed_icp_corrects_a_coarse_pose_despite_floor_points():
+    mesh = trimesh.creation.cylinder(radius=0.38, height=1.07, sections=64)
+    samples, _ = trimesh.sample.sample_surface(mesh, 4000, seed=5)
+    T_true = make_T(Rotation.from_euler("x", 80, degrees=True).as_matrix(), [0.2, 0.1, 0.15])
+    rng = np.random.default_rng(6)
+    visible = apply(T_true, samples)
+    visible = visible[visible[:, 2] > -0.05] + rng.normal(scale=0.004, size=(1, 3))
+    floor = np.column_stack([rng.uniform(-1, 1, (300, 2)), rng.normal(-0.1, 0.01, 300)])
+    cloud = np.vstack([visible, floor])
+    T_init = make_T(Rotation.from_euler("xy", [86, 4], degrees=True).as_matrix(), [0.27, 0.05, 0.2])
+    res = trimmed_icp(T_init, samples, cloud, t_std=2.0)
+    err_t = np.linalg.norm(res.T_obj2world[:3, 3] - T_true[:3, 3])
+    axis_err = np.arccos(abs(res.T_obj2world[:3, 2] @ T_true[:3, 2]))
+    assert np.linalg.norm(T_init[:3, 3] - T_true[:3, 3]) > 0.08
+    assert err_t < 0.02 and axis_err < np.radians(1.5)
