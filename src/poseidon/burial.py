@@ -14,7 +14,9 @@ import numpy as np
 import open3d as o3d
 import trimesh
 
+from poseidon.aggregate import read_points, upstream_status
 from poseidon.evaluate import burial_depth, oriented_height
+from poseidon.io import read_json, write_json
 from poseidon.transforms import apply, invert, make_T
 
 
@@ -124,3 +126,86 @@ def lowest_point(mesh: trimesh.Trimesh, T_obj2floor: np.ndarray) -> np.ndarray:
     """The posed vertex with the lowest z, in the floor frame (QA pictures mark it)."""
     pts = apply(T_obj2floor, np.asarray(mesh.vertices))
     return pts[np.argmin(pts[:, 2])]
+
+
+BURIAL_CONF = {
+    "plane_threshold_m": 0.05,
+    "plane_iterations": 2000,
+    "floor_radius_m": 2.5,
+    "min_floor_points": 50,
+    "min_frames": 3,
+    "seed": 0,
+}
+
+
+def confidence(fractions: list[float]) -> float:
+    """Geometric mean of the stages' inlier fractions, in [0, 1]: one weak stage (few
+    registered frames, few scale or rotation inliers, a poorly supported plane) lowers it."""
+    f = np.clip(np.asarray(fractions, dtype=float), 1e-6, 1.0)
+    return float(np.exp(np.mean(np.log(f))))
+
+
+def run_burial(
+    pose_json, scaled_dir, cameras_json, scale_json, cad, out_json, conf: dict | None = None
+) -> dict:
+    """The burial stage: plane of the floor around the object, burial measures, status."""
+    conf = {**BURIAL_CONF, **(conf or {})}
+    pose, sc, cams = read_json(pose_json), read_json(scale_json), read_json(cameras_json)
+    scaled = read_json(f"{scaled_dir}/cameras.json")
+    result = {"units": "m", "stage": "burial", "cad_model": cad.name}
+    n_reg = len(cams.get("frames", {}))
+    n_all = n_reg + len(cams.get("failed", []))
+    result["frames_registered"] = n_reg
+    status = upstream_status(cams, sc, pose)
+    if status == "ok" and n_reg < conf["min_frames"]:
+        status = f"burial: too few registered frames ({n_reg})"
+    plane = None
+    if status == "ok":
+        T_obj2world = np.asarray(pose["T_obj2world"], dtype=float)
+        centre = T_obj2world[:3, 3]
+        floor = read_points(f"{scaled_dir}/cloud_floor.ply")
+        near = floor[np.linalg.norm(floor - centre, axis=1) < conf["floor_radius_m"]]
+        if len(near) < conf["min_floor_points"]:
+            status = f"burial: no floor ({len(near)} floor points within "
+            status += f"{conf['floor_radius_m']} m of the object)"
+        else:
+            plane = fit_plane(
+                near, conf["plane_threshold_m"], conf["plane_iterations"], conf["seed"]
+            )
+            centres = np.array(
+                [np.asarray(c["T_cam2world"])[:3, 3] for c in scaled["frames"].values()]
+            )
+            plane = orient_towards(plane, centres)
+    if plane is not None:
+        T_floor2world = floor_frame(plane, centre)
+        T_obj2floor = object_in_floor(T_obj2world, T_floor2world)
+        result.update(burial_measures(cad.load_mesh(), T_obj2floor))
+        plane_fraction = float(plane.inliers.mean())
+        result.update(
+            {
+                "T_floor2world": T_floor2world,
+                "T_obj2floor": T_obj2floor,
+                "plane": {
+                    "normal": plane.normal,
+                    "d": plane.d,
+                    "rmse_m": plane.rmse,
+                    "inlier_fraction": plane_fraction,
+                    "n_points": int(len(plane.inliers)),
+                },
+                "frames": {
+                    stem: {"T_floor2cam": invert(np.asarray(c["T_cam2world"])) @ T_floor2world}
+                    for stem, c in scaled["frames"].items()
+                },
+                "confidence": confidence(
+                    [
+                        n_reg / max(n_all, 1),
+                        sc["inlier_fraction"],
+                        pose["inlier_fraction"],
+                        plane_fraction,
+                    ]
+                ),
+            }
+        )
+    result["status"] = status
+    write_json(out_json, result)
+    return result

@@ -84,12 +84,14 @@ def get_dive_report(wildcards):
     return DIVES[wildcards.dive].report()
 
 
-def object_targets(pattern):
-    """``pattern`` (with {dive} and {object}) for every object that passed the checks."""
+def object_targets(pattern, labelled=False):
+    """``pattern`` (with {dive} and {object}) for every object that passed the checks
+    (with ``labelled``, only those with a gt.json)."""
     return [
         pattern.format(dive=d, object=o)
         for d, dive in DIVES.items()
-        for o in sorted(dive.objects)
+        for o, obj in sorted(dive.objects.items())
+        if obj.gt is not None or not labelled
     ]
 
 
@@ -102,8 +104,12 @@ def get_all_targets():
     targets = dive_targets(f"{RESULTS}/{{dive}}/input_report.json")
     for pattern in OBJECT_PRODUCTS:
         targets += object_targets(pattern)
+    for pattern in LABELLED_PRODUCTS:
+        targets += object_targets(pattern, labelled=True)
     return targets
 
 
 # Per-object products built by default; each rules file adds its own.
 OBJECT_PRODUCTS = [f"{RESULTS}/{{dive}}/{{object}}/input.json"]
+# Per-object products of labelled objects (with a gt.json) only.
+LABELLED_PRODUCTS = []

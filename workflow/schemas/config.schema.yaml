@@ -36,6 +36,45 @@ properties:
   segment: {type: object}
   templates: {type: object}
   coarse_pose: {type: object}
+  scale:
+    description: Scale recovery from the monocular poses.
+    type: object
+    properties:
+      threshold_m: {type: number, exclusiveMinimum: 0}
+      iterations: {type: integer, minimum: 1}
+      min_frames: {type: integer, minimum: 2}
+      seed: {type: integer}
+    additionalProperties: false
+  refine_pose:
+    description: ICP and rotation averaging.
+    type: object
+    properties:
+      icp: {type: boolean}
+      icp_t_std: {type: number, exclusiveMinimum: 0}
+      icp_rounds: {type: integer, minimum: 1}
+      icp_samples: {type: integer, minimum: 100}
+      icp_max_points: {type: integer, minimum: 100}
+      min_cloud_points: {type: integer, minimum: 3}
+      rotation_threshold_rad: {type: number, exclusiveMinimum: 0}
+      seed: {type: integer}
+    additionalProperties: false
+  burial:
+    description: Seafloor plane and burial measures.
+    type: object
+    properties:
+      plane_threshold_m: {type: number, exclusiveMinimum: 0}
+      plane_iterations: {type: integer, minimum: 1}
+      floor_radius_m: {type: number, exclusiveMinimum: 0}
+      min_floor_points: {type: integer, minimum: 3}
+      min_frames: {type: integer, minimum: 1}
+      seed: {type: integer}
+    additionalProperties: false
+  evaluate:
+    description: Scoring against labels.
+    type: object
+    properties:
+      vsd: {type: boolean}
+    additionalProperties: false
   sample_dive:
     description: Parameters of the synthetic sample dive made by `snakemake sample_dive`.
     type: object
