@@ -13,7 +13,12 @@ validate(config, "workflow/schemas/config.schema.yaml")
 include: "workflow/rules/common.smk"
 include: "workflow/rules/inputs.smk"
 include: "workflow/rules/frames.smk"
+include: "workflow/rules/reconstruct.smk"
+include: "workflow/rules/segment.smk"
 include: "workflow/rules/synth.smk"
+include: "workflow/rules/pose.smk"
+include: "workflow/rules/aggregate.smk"
+include: "workflow/rules/survey.smk"
 
 
 rule all:

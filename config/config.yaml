@@ -32,20 +32,199 @@ preprocess:
   mask_dilate_px: 2
 
 # --- sfm: COLMAP structure-from-motion (paper 3.7) ---
-sfm: {}
+sfm:
+  # Camera model when dive.yaml gives no `camera`: SIMPLE_PINHOLE (one focal length) or
+  # PINHOLE (fx, fy). A known camera is held fixed.
+  camera_model: SIMPLE_PINHOLE
+  # Refine the principal point (cx, cy) in a final bundle adjustment ...
+  refine_principal_point: true
+  # ... when at least this many frames are registered (short clips do not constrain it).
+  principal_point_min_frames: 20
+  # First guess of the focal length, as a multiple of the larger image side.
+  focal_length_factor: 1.2
+  # SIFT features kept per frame (more: slower matching, sometimes more frames registered).
+  max_num_features: 4096
+  # SIFT detection threshold; below COLMAP's 0.0067 for dark, flat deep-sea footage.
+  peak_threshold: 0.004
+  # CLAHE clip limit of the grey copies that features are found on (0: no equalisation).
+  clahe_clip: 2.0
+  # Pairs to match: sequential (neighbours in time), exhaustive (every pair), or auto
+  # (exhaustive up to exhaustive_max_images frames, sequential above).
+  matching: auto
+  exhaustive_max_images: 20
+  # Sequential matching: each frame is matched with this many following frames (and, at
+  # doubling distances, a few more).
+  overlap: 10
+  # Matches a pair needs after geometric verification to count.
+  min_num_inliers: 15
+  # Random seed of RANSAC and the mapper (COLMAP's threads still make runs differ slightly).
+  seed: 0
 
 # --- dense: dense point cloud (paper 3.7) ---
-dense: {}
+dense:
+  # auto (PatchMatch where pycolmap has CUDA, else cpu), patchmatch or cpu.
+  backend: auto
+  # CPU multi-view stereo: semi-global matching of rectified neighbour pairs, fused across views.
+  cpu:
+    # Frames larger than this (longest side, pixels) are matched downscaled.
+    max_image_size: 1280
+    # Stereo partners: median triangulation angle over the shared sparse points, target and range.
+    pair_angle_deg: 6.0
+    min_angle_deg: 2.0
+    max_angle_deg: 20.0
+    # Partners per view (each gives a depth map; they are merged where they agree).
+    pairs_per_view: 2
+    # Matching window (pixels, odd).
+    block_size: 5
+    # Views each depth is checked against, and how many must agree (relative depth_tol).
+    consistency_views: 8
+    min_consistent: 2
+    depth_tol: 0.01
+    # A point from every pixel_step-th row and column of the view that first sees a surface.
+    pixel_step: 2
+  # COLMAP PatchMatch stereo and fusion (GPU builds of pycolmap only).
+  patchmatch:
+    # Frames larger than this (longest side, pixels) are matched downscaled.
+    max_image_size: 1280
+    # PatchMatch iterations and window radius (pixels).
+    num_iterations: 5
+    window_radius: 5
 
 # --- segment_cloud: object and floor points from the masks (paper 3.7) ---
-segment_cloud: {}
+segment_cloud:
+  # A point is object where it lands in at least this fraction of the masks that see it
+  # (the paper: half).
+  min_ratio: 0.5
+  # Masked frames that must see a point for it to be object.
+  min_views: 1
+  # A frame sees a point only when nothing in the cloud is nearer on its pixel by more than
+  # this fraction of the depth (null: every frame it projects into, the paper's bare rule).
+  occlusion_tol: 0.03
+  # Resolution of that visibility test, as a fraction of the image size.
+  zbuffer_scale: 0.25
+  # Statistical outlier removal of the object points: neighbours, and standard deviations
+  # above the mean neighbour distance (null: keep all). Removed points go to the floor.
+  outlier_neighbors: 20
+  outlier_std_ratio: 2.0
 
 # --- segment: object masks (paper 3.6) ---
-segment: {}
+segment:
+  # Backend for every object unless an override below says otherwise:
+  #   grounded_sam  the paper's Grounding DINO box + SAM mask (needs the models' weights,
+  #                 fetched once with `poseidon fetch-models` on a machine with internet);
+  #   geometric     offline, no weights: what stands proud of the floor in the dense cloud,
+  #                 projected into each frame (runs after the sfm and dense stages);
+  #   provided      the dive's own masks/ (from a labelling tool), one per frame stem.
+  backend: geometric
+  # Replace every mask by its convex hull (the paper: SAM leaves holes and bays).
+  hull: true
+  # Settings for one dive (key: its name in dive.yaml) or one object (key: <dive>/<object>),
+  # merged over the ones here, e.g.
+  #   overrides:
+  #     sanpedro-2023-d07: {backend: grounded_sam}
+  #     sanpedro-2023-d07/barrel_03: {backend: provided}
+  overrides: {}
+  grounded_sam:
+    # Hugging Face model ids or local folders. SAM 2 ids (e.g. facebook/sam2.1-hiera-tiny)
+    # work too where torchvision is installed.
+    models:
+      grounding_dino: IDEA-Research/grounding-dino-tiny
+      sam: facebook/sam-vit-base
+    # Folder of fetched models (<models_dir>/<model id>); runs never download.
+    models_dir: models
+    # Text prompt; null takes the CAD model's prompt in models.yaml
+    # (the paper's "seabed underwater junk").
+    prompt: null
+    # Grounding DINO score a box needs; only the highest-scoring box is used.
+    box_threshold: 0.35
+    # Score a word of the prompt needs to label a box.
+    text_threshold: 0.25
+    # auto (the GPU if torch sees one), cpu, cuda, cuda:1, ...
+    device: auto
+    # Frames per forward pass.
+    batch_size: 4
+  geometric:
+    # Lengths are fractions of the camera-to-scene distance (the cloud has no scale).
+    # RANSAC inlier distance of the floor plane.
+    plane_threshold: 0.01
+    # The floor is fitted to points within this distance of where the cameras look.
+    floor_radius: 0.6
+    # Points this far above the floor stand proud of it.
+    min_height: 0.02
+    # Proud points closer than this are one connected part.
+    link: 0.02
+    # The object is the part with most points within this distance of the view's centre.
+    search_radius: 0.3
 
 # --- templates and coarse_pose: monocular FoundPose hypotheses (paper 3.8) ---
-templates: {}
-coarse_pose: {}
+# Templates are made once per CAD model in results/templates/<model>/<key>/, shared by every
+# object and dive that uses the model; <key> hashes these settings and the mesh, so changing
+# one makes a new set and nothing else does.
+templates:
+  # Patch features of templates and frames:
+  #   dinov2      the paper's (FoundPose): DINOv2 through transformers; needs the weights,
+  #               fetched once with `poseidon fetch-models` on a machine with internet;
+  #   silhouette  offline, no weights: mask-shape and edge-direction descriptors. Made for
+  #               synthetic dives and machines without the weights; see the README before
+  #               trusting it on real footage.
+  backend: silhouette
+  dinov2:
+    # Hugging Face model id or local folder (FoundPose: ViT-S/14 with registers).
+    models:
+      dinov2: facebook/dinov2-with-registers-small
+    # Folder of fetched models (<models_dir>/<model id>); runs never download.
+    models_dir: models
+    # Transformer block whose tokens are the patch descriptors (0-based; FoundPose: 9).
+    layer: 9
+    # auto (the GPU if torch sees one), cpu, cuda, cuda:1, ...
+    device: auto
+    # Crops per forward pass.
+    batch_size: 8
+  silhouette:
+    # Directions in which each patch measures its distance to the mask's edge (even).
+    n_rays: 16
+    # Orientation bins of the edge-direction histograms.
+    n_bins: 8
+    # Weights of edge distances, place in the crop and edge directions in a descriptor.
+    w_rays: 1.0
+    w_position: 0.5
+    w_edges: 0.3
+    # Edges this close (crop pixels) to the mask's outline are left to the rays.
+    edge_margin_px: 4
+  # Camera directions on the viewsphere (FoundPose: 57) and rotations about the optical axis
+  # per direction (FoundPose: 14).
+  n_viewpoints: 57
+  n_inplane: 14
+  # Side in pixels of the square crops of templates and frames (a multiple of 14).
+  crop_size: 420
+  # Margin around the object's box on each side, as a fraction of its larger side.
+  crop_rel_pad: 0.2
+  # Distance of the template cameras in object diameters (sets their perspective).
+  distance_diameters: 2.5
+  # PCA dimensions of the patch descriptors (FoundPose: 256).
+  pca_components: 256
+  # Visual words of the k-means vocabulary (FoundPose: 2048).
+  n_words: 2048
+  # Nearest words each descriptor votes for in its tf-idf bag (FoundPose: 3).
+  tfidf_k: 3
+  # Seed of the PCA and k-means subsampling.
+  seed: 0
+
+coarse_pose:
+  # Pose hypotheses per frame: templates retrieved by tf-idf similarity (paper: H = 5).
+  n_hypotheses: 5
+  # Best cyclic nearest-neighbour matches kept per template (FoundPose: 300).
+  top_k_matches: 300
+  # EPnP-RANSAC iterations and inlier threshold in crop pixels (FoundPose: 400, 10 px).
+  ransac_iterations: 400
+  ransac_threshold_px: 10.0
+  # Polish each pose on its RANSAC inliers (Levenberg-Marquardt).
+  refine_lm: true
+  # Masks are eroded by this much (m at the object) first: real objects are fatter than
+  # their CAD (encrustation, sediment, the mask's convex hull).
+  mask_margin_m: 0.02
+  # Frames whose mask has fewer pixels get no hypotheses (listed as missing).
+  min_mask_px: 200
 
 # --- scale: metric scale from the monocular poses (paper 3.9.1, Eq. 3) ---
 scale:
@@ -96,6 +275,50 @@ burial:
 evaluate:
   # Compute VSD (renders depth maps; the slowest metric).
   vsd: true
+
+# --- survey: the dive's burial table, regions, maps and QA pictures (paper section 5) ---
+survey:
+  # Objects closer than this (m, great circle) are in one region, and so is anything chained
+  # to them (single linkage); the paper's centre and east regions of Figure 14.
+  region_distance_m: 300.0
+  # Groups with fewer objects are not regions (no circle, no regional statistics).
+  min_region_objects: 2
+  # Reference sediment accumulation rates (cm/yr) set beside the implied burial rates:
+  # seven San Pedro Basin cores (Alexander and Lee 2009), as quoted in the paper.
+  reference_rates_cm_yr: [0.07, 0.07, 0.10, 0.10, 0.14, 0.14, 0.59]
+  map:
+    # Colour scale of burial depth [min, max] in meters, shared by the labelled and predicted
+    # panels; null: 0 to the deepest estimate or label of the dive.
+    depth_limits_m: null
+    # Matplotlib colour map of burial depth (PNG and HTML maps).
+    colormap: viridis
+    # Object ids are written beside the points when a dive has at most this many objects.
+    label_objects: 30
+    # Web tiles under the HTML map, loaded by the browser (a folium/xyzservices name, e.g.
+    # OpenStreetMap or Esri.OceanBasemap); null: no tiles, points on a blank background.
+    tiles: OpenStreetMap
+    # Width in pixels of the QA picture embedded in each popup of the HTML map.
+    thumbnail_px: 420
+  qa:
+    # Frames drawn per object, spread evenly over the registered frames.
+    n_frames: 4
+    # Width in pixels of each frame in the pictures.
+    tile_width: 400
+    # Spacing and half-width (m) of the grid that draws the seafloor plane.
+    grid_step_m: 0.25
+    grid_half_m: 1.5
+
+# --- uncertainty: burial depth spread over random frame subsets (paper section 5.1) ---
+uncertainty:
+  # Rerun scale, refine_pose and burial on random subsets of each object's frames and
+  # report the standard deviation of burial depth (off by default: n_subsets times the cost).
+  enabled: false
+  # Number of subsets (the paper used n = 6).
+  n_subsets: 6
+  # Fraction of the registered frames in each subset (at least 3 frames).
+  fraction: 0.7
+  # Random seed of the subsets.
+  seed: 0
 
 # The synthetic sample dive, regenerated by `snakemake --cores 1 sample_dive`
 # (delete the folder first). Deterministic by seed.

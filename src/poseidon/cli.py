@@ -51,6 +51,31 @@ def _make_cad(args: argparse.Namespace) -> int:
     return 0
 
 
+def _fetch_models(args: argparse.Namespace) -> int:
+    import yaml
+
+    from poseidon.models import KINDS, configured_models, fetch
+    from poseidon.segment.base import deep_merge
+
+    config: dict = {}
+    for path in args.configfile:
+        config = deep_merge(config, yaml.safe_load(Path(path).read_text()) or {})
+    wanted = configured_models(config, args.models_dir)
+    for spec in args.model:
+        kind, _, model = spec.partition("=")
+        if kind not in KINDS or not model:
+            kinds = ", ".join(KINDS)
+            print(f"--model {spec}: expected KIND=ID, KIND one of {kinds}", file=sys.stderr)
+            return 2
+        wanted.append((kind, model, args.models_dir or "models"))
+    if not wanted:
+        print("no models named in the config or with --model; nothing to fetch", file=sys.stderr)
+        return 1
+    for kind, model, folder in wanted:
+        print(f"{kind} {model}: {fetch(kind, model, folder, force=args.force)}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="poseidon", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -75,6 +100,26 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("make-cad", help="rebuild the CAD models and models.yaml")
     p.add_argument("--out", default="resources/cad")
     p.set_defaults(func=_make_cad)
+
+    p = sub.add_parser(
+        "fetch-models",
+        help="download the foundation models a config names (on a machine with internet)",
+    )
+    p.add_argument(
+        "--configfile",
+        nargs="+",
+        default=["config/config.yaml"],
+        help="workflow config(s), later ones merged over earlier (default: config/config.yaml)",
+    )
+    p.add_argument("--models-dir", default=None, help="folder to fill (default: the config's)")
+    p.add_argument(
+        "--model",
+        action="append",
+        default=[],
+        help="also fetch KIND=ID, e.g. sam=facebook/sam-vit-huge",
+    )
+    p.add_argument("--force", action="store_true", help="fetch again models already there")
+    p.set_defaults(func=_fetch_models)
     return parser
 
 

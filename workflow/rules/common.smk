@@ -95,8 +95,14 @@ def object_targets(pattern, labelled=False):
     ]
 
 
-def dive_targets(pattern):
-    return [pattern.format(dive=d) for d in DIVES]
+def dive_targets(pattern, labelled=False):
+    """``pattern`` (with {dive}) for every dive (with ``labelled``, only the dives with at
+    least one labelled object)."""
+    return [
+        pattern.format(dive=d)
+        for d, dive in DIVES.items()
+        if not labelled or any(obj.gt is not None for obj in dive.objects.values())
+    ]
 
 
 def get_all_targets():
@@ -106,10 +112,19 @@ def get_all_targets():
         targets += object_targets(pattern)
     for pattern in LABELLED_PRODUCTS:
         targets += object_targets(pattern, labelled=True)
-    return targets
+    for pattern in DIVE_PRODUCTS:
+        targets += dive_targets(pattern)
+    for pattern in LABELLED_DIVE_PRODUCTS:
+        targets += dive_targets(pattern, labelled=True)
+    return targets + SURVEY_PRODUCTS
 
 
 # Per-object products built by default; each rules file adds its own.
 OBJECT_PRODUCTS = [f"{RESULTS}/{{dive}}/{{object}}/input.json"]
 # Per-object products of labelled objects (with a gt.json) only.
 LABELLED_PRODUCTS = []
+# Per-dive products ({dive}), of every dive and of dives with a labelled object.
+DIVE_PRODUCTS = []
+LABELLED_DIVE_PRODUCTS = []
+# Products across all dives (plain paths).
+SURVEY_PRODUCTS = []

@@ -30,12 +30,169 @@ properties:
       inpaint_radius: {type: integer, minimum: 1}
       mask_dilate_px: {type: integer, minimum: 0}
     additionalProperties: false
-  sfm: {type: object}
-  dense: {type: object}
-  segment_cloud: {type: object}
-  segment: {type: object}
-  templates: {type: object}
-  coarse_pose: {type: object}
+  sfm:
+    description: Structure-from-motion with COLMAP (paper 3.7).
+    type: object
+    properties:
+      camera_model: {enum: [SIMPLE_PINHOLE, PINHOLE]}
+      refine_principal_point: {type: boolean}
+      principal_point_min_frames: {type: integer, minimum: 2}
+      focal_length_factor: {type: number, exclusiveMinimum: 0}
+      max_num_features: {type: integer, minimum: 100}
+      peak_threshold: {type: number, exclusiveMinimum: 0}
+      clahe_clip: {type: number, minimum: 0}
+      matching: {enum: [auto, sequential, exhaustive]}
+      exhaustive_max_images: {type: integer, minimum: 0}
+      overlap: {type: integer, minimum: 1}
+      min_num_inliers: {type: integer, minimum: 5}
+      seed: {type: integer, minimum: 0}
+    additionalProperties: false
+  dense:
+    description: Dense point cloud (paper 3.7); one backend, its own options below it.
+    type: object
+    properties:
+      backend: {enum: [auto, patchmatch, cpu]}
+      cpu:
+        type: object
+        properties:
+          max_image_size: {type: integer, minimum: 64}
+          pair_angle_deg: {type: number, exclusiveMinimum: 0}
+          min_angle_deg: {type: number, minimum: 0}
+          max_angle_deg: {type: number, exclusiveMinimum: 0}
+          pairs_per_view: {type: integer, minimum: 1}
+          min_shared_points: {type: integer, minimum: 1}
+          block_size: {type: integer, minimum: 1}
+          uniqueness_ratio: {type: integer, minimum: 0}
+          speckle_window: {type: integer, minimum: 0}
+          disparity_margin: {type: number, minimum: 0}
+          max_disparities: {type: integer, minimum: 16}
+          max_rectified_growth: {type: number, minimum: 1}
+          consistency_views: {type: integer, minimum: 1}
+          min_consistent: {type: integer, minimum: 1}
+          depth_tol: {type: number, exclusiveMinimum: 0}
+          pixel_step: {type: integer, minimum: 1}
+          clahe_clip: {type: number, minimum: 0}
+        additionalProperties: false
+      patchmatch:
+        type: object
+        properties:
+          max_image_size: {type: integer, minimum: 64}
+          window_radius: {type: integer, minimum: 1}
+          num_iterations: {type: integer, minimum: 1}
+          geom_consistency: {type: boolean}
+          filter_min_ncc: {type: number}
+          fusion_min_num_pixels: {type: integer, minimum: 1}
+          fusion_max_reproj_error: {type: number, exclusiveMinimum: 0}
+          fusion_max_depth_error: {type: number, exclusiveMinimum: 0}
+          fusion_max_normal_error: {type: number, exclusiveMinimum: 0}
+        additionalProperties: false
+    additionalProperties: false
+  segment_cloud:
+    description: Object and floor points of the dense cloud, by the masks (paper 3.7).
+    type: object
+    properties:
+      min_ratio: {type: number, minimum: 0, maximum: 1}
+      min_views: {type: integer, minimum: 1}
+      occlusion_tol: {type: [number, "null"], exclusiveMinimum: 0}
+      zbuffer_scale: {type: number, exclusiveMinimum: 0, maximum: 1}
+      outlier_neighbors: {type: integer, minimum: 1}
+      outlier_std_ratio: {type: [number, "null"], exclusiveMinimum: 0}
+    additionalProperties: false
+  segment:
+    description: Object masks (paper 3.6); one backend per object, overridable per dive/object.
+    type: object
+    properties:
+      backend:
+        description: A backend of poseidon.segment (grounded_sam, geometric, provided).
+        type: string
+        minLength: 1
+      hull: {type: boolean}
+      overrides:
+        description: Settings per dive name or per <dive>/<object>, merged over these.
+        type: object
+        additionalProperties: {type: object}
+      grounded_sam:
+        type: object
+        properties:
+          models:
+            type: object
+            properties:
+              grounding_dino: {type: string, minLength: 1}
+              sam: {type: string, minLength: 1}
+            additionalProperties: false
+          models_dir: {type: string, minLength: 1}
+          prompt: {type: [string, "null"], minLength: 1}
+          box_threshold: {type: number, minimum: 0, maximum: 1}
+          text_threshold: {type: number, minimum: 0, maximum: 1}
+          device: {type: string, minLength: 1}
+          batch_size: {type: integer, minimum: 1}
+        additionalProperties: false
+      geometric:
+        type: object
+        properties:
+          plane_threshold: {type: number, exclusiveMinimum: 0}
+          floor_radius: {type: number, exclusiveMinimum: 0}
+          min_height: {type: number, exclusiveMinimum: 0}
+          link: {type: number, exclusiveMinimum: 0}
+          search_radius: {type: number, exclusiveMinimum: 0}
+          min_points: {type: integer, minimum: 1}
+          view_window: {type: number, exclusiveMinimum: 0, maximum: 1}
+          ransac_iterations: {type: integer, minimum: 1}
+          max_points: {type: integer, minimum: 100}
+          seed: {type: integer, minimum: 0}
+        additionalProperties: false
+      provided: {type: object, additionalProperties: false}
+    additionalProperties: false
+  templates:
+    description: FoundPose template onboarding, once per CAD model (paper 3.8).
+    type: object
+    properties:
+      backend: {enum: [dinov2, silhouette]}
+      dinov2:
+        type: object
+        properties:
+          models:
+            type: object
+            properties:
+              dinov2: {type: string, minLength: 1}
+            additionalProperties: false
+          models_dir: {type: string, minLength: 1}
+          layer: {type: integer, minimum: 0}
+          device: {type: string, minLength: 1}
+          batch_size: {type: integer, minimum: 1}
+        additionalProperties: false
+      silhouette:
+        type: object
+        properties:
+          n_rays: {type: integer, minimum: 2, multipleOf: 2}
+          n_bins: {type: integer, minimum: 2}
+          w_rays: {type: number, minimum: 0}
+          w_position: {type: number, minimum: 0}
+          w_edges: {type: number, minimum: 0}
+          edge_margin_px: {type: integer, minimum: 0}
+        additionalProperties: false
+      n_viewpoints: {type: integer, minimum: 1}
+      n_inplane: {type: integer, minimum: 1}
+      crop_size: {type: integer, minimum: 28, multipleOf: 14}
+      crop_rel_pad: {type: number, minimum: 0}
+      distance_diameters: {type: number, exclusiveMinimum: 0.5}
+      pca_components: {type: integer, minimum: 1}
+      n_words: {type: integer, minimum: 1}
+      tfidf_k: {type: integer, minimum: 1}
+      seed: {type: integer, minimum: 0}
+    additionalProperties: false
+  coarse_pose:
+    description: Monocular pose hypotheses per frame (paper 3.8).
+    type: object
+    properties:
+      n_hypotheses: {type: integer, minimum: 1}
+      top_k_matches: {type: integer, minimum: 6}
+      ransac_iterations: {type: integer, minimum: 1}
+      ransac_threshold_px: {type: number, exclusiveMinimum: 0}
+      refine_lm: {type: boolean}
+      mask_margin_m: {type: number, minimum: 0}
+      min_mask_px: {type: integer, minimum: 1}
+    additionalProperties: false
   scale:
     description: Scale recovery from the monocular poses.
     type: object
@@ -74,6 +231,47 @@ properties:
     type: object
     properties:
       vsd: {type: boolean}
+    additionalProperties: false
+  survey:
+    description: The dive's burial table, regions, maps and QA pictures.
+    type: object
+    properties:
+      region_distance_m: {type: number, exclusiveMinimum: 0}
+      min_region_objects: {type: integer, minimum: 1}
+      reference_rates_cm_yr:
+        type: array
+        items: {type: number, exclusiveMinimum: 0}
+        minItems: 1
+      map:
+        type: object
+        properties:
+          depth_limits_m:
+            type: [array, "null"]
+            items: {type: number, minimum: 0}
+            minItems: 2
+            maxItems: 2
+          colormap: {type: string, minLength: 1}
+          label_objects: {type: integer, minimum: 0}
+          tiles: {type: [string, "null"]}
+          thumbnail_px: {type: integer, minimum: 64}
+        additionalProperties: false
+      qa:
+        type: object
+        properties:
+          n_frames: {type: integer, minimum: 1}
+          tile_width: {type: integer, minimum: 64}
+          grid_step_m: {type: number, exclusiveMinimum: 0}
+          grid_half_m: {type: number, exclusiveMinimum: 0}
+        additionalProperties: false
+    additionalProperties: false
+  uncertainty:
+    description: Burial depth spread over random subsets of the frames.
+    type: object
+    properties:
+      enabled: {type: boolean}
+      n_subsets: {type: integer, minimum: 2}
+      fraction: {type: number, exclusiveMinimum: 0, maximum: 1}
+      seed: {type: integer}
     additionalProperties: false
   sample_dive:
     description: Parameters of the synthetic sample dive made by `snakemake sample_dive`.

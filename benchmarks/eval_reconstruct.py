@@ -1,0 +1,216 @@
+"""Score sfm, dense and segment_cloud on synthetic dives against their exact ground truth.
+
+Per seed: one object, the generator's default clip (30 to 60 frames, 1280x720), preprocessed,
+reconstructed with the default configuration, the cloud split with the true masks. Printed per
+seed and in aggregate, against the targets of issue 4:
+
+- frames registered >= 90 % in 9 of 10 clips;
+- camera centres after a similarity (Umeyama) fit: RMS < 1 % of the camera-to-object distance;
+- focal length within 2 %; median reprojection error < 1 px;
+- dense points >= 20 x sparse points; median distance of dense points to the true surface
+  < 1 % of the camera distance; >= 70 % of the visible object surface within 2 cm of a point;
+- object cloud precision >= 0.9 and recall >= 0.8 (points within 2 cm of the true object).
+
+Lengths in the clouds are compared at true scale: the reconstruction is brought onto the truth
+by a similarity fitted to the camera poses (centres and axes).
+
+    .venv/bin/python benchmarks/eval_reconstruct.py --seeds 0-9 --json eval.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from poseidon import cloud, dense, sfm
+from poseidon.align import align_cameras, alignment_rms, apply_sim3
+from poseidon.cad import load_registry
+from poseidon.io import read_json, write_json
+from poseidon.preprocess import preprocess_images
+from poseidon.render import Renderer
+from poseidon.synth import build_scene, generate_dive, plan_dive
+from poseidon.transforms import invert
+
+TOL_M = 0.02
+
+
+def seeds(text: str) -> list[int]:
+    out = []
+    for part in text.split(","):
+        lo, _, hi = part.partition("-")
+        out += list(range(int(lo), int(hi or lo) + 1))
+    return out
+
+
+def visible_object(scene, gt: dict, stems: list[str], step: int = 4) -> np.ndarray:
+    """Points of the object surface seen in the frames (floor frame), from rendered depth."""
+    K, w, h = np.array(gt["K"]), gt["width"], gt["height"]
+    pts = []
+    with Renderer(w, h) as renderer:
+        for stem in stems:
+            f = gt["frames"][stem]
+            out = renderer.render(
+                [scene.floor.mesh, scene.coat],
+                [np.array(f["T_floor2cam"]), np.array(f["T_obj2cam"])],
+                K,
+                color=False,
+            )
+            T_cam2floor = invert(np.array(f["T_floor2cam"]))
+            pts.append(cloud.depth_points(out.depth, K, T_cam2floor, out.masks[1])[::step])
+    return np.concatenate(pts)
+
+
+def score(work: Path, obj_dir: Path, scene, n_images: int) -> dict:
+    gt = read_json(obj_dir / "gt.json")
+    cams = read_json(work / "cameras.json")
+    stems = sorted(cams["frames"])
+    T_est = np.array([cams["frames"][s]["T_cam2world"] for s in stems])
+    T_true = np.array([invert(np.array(gt["frames"][s]["T_floor2cam"])) for s in stems])
+    obj_mesh = scene.coat.copy().apply_transform(scene.T_obj2floor)
+    distance = float(np.linalg.norm(T_true[:, :3, 3] - obj_mesh.centroid, axis=1).mean())
+    K = np.array(cams["frames"][stems[0]]["K"])
+    s, R, t = align_cameras(T_est, T_true)
+    dense_pts = apply_sim3(s, R, t, cloud.read_ply(work / "dense.ply").points)
+    d_dense_obj = cloud.surface_distance(dense_pts, [obj_mesh])
+    d_dense_floor = cloud.surface_distance(dense_pts, [scene.floor.mesh])
+    d_all = np.minimum(d_dense_obj, d_dense_floor)
+    seen = visible_object(scene, gt, stems[::2])
+    near, _ = cKDTree(dense_pts).query(seen, workers=2)
+    obj_pts = apply_sim3(s, R, t, cloud.read_ply(work / "cloud_object.ply").points)
+    d_obj = cloud.surface_distance(obj_pts, [obj_mesh])
+    on_object = (d_dense_obj < TOL_M) & (d_dense_obj < d_dense_floor)
+    obj_tree = cKDTree(obj_pts) if len(obj_pts) else None
+    in_object_cloud = np.zeros(len(dense_pts), bool)
+    if obj_tree is not None:
+        gap, _ = obj_tree.query(dense_pts[on_object], workers=2)
+        in_object_cloud[np.flatnonzero(on_object)[gap < 1e-6]] = True
+    return {
+        "model": gt["cad_model"],
+        "frames": n_images,
+        "registered": len(stems) / n_images,
+        "cam_rms": alignment_rms(T_est[:, :3, 3], T_true[:, :3, 3]) / distance,
+        "focal_err": abs(K[0, 0] / gt["K"][0][0] - 1.0),
+        "reproj_px": cams["reprojection_error_px"],
+        "n_sparse": cams["n_points3D"],
+        "n_dense": len(dense_pts),
+        "dense_ratio": len(dense_pts) / max(cams["n_points3D"], 1),
+        "dense_med": float(np.median(d_all)) / distance,
+        "coverage": float(np.mean(near < TOL_M)),
+        "precision": float(np.mean(d_obj < TOL_M)) if len(d_obj) else 0.0,
+        "precision_3cm": float(np.mean(d_obj < 1.5 * TOL_M)) if len(d_obj) else 0.0,
+        "recall": float(in_object_cloud[on_object].mean()) if on_object.any() else 0.0,
+        "distance_m": distance,
+    }
+
+
+def run_seed(seed: int, root: Path, args, registry) -> dict:
+    work = root / f"seed{seed}"
+    if work.exists():
+        shutil.rmtree(work)
+    dive = generate_dive(
+        work / "dive", seed, n_objects=1, difficulty=args.difficulty, n_frames=args.frames,
+        width=args.width, height=args.height,
+    )  # fmt: skip
+    spec = plan_dive(seed, 1, args.difficulty, args.frames, args.width, args.height)[0]
+    scene = build_scene(spec, registry[spec.model])
+    obj_dir = dive / spec.object_id
+    preprocess_images(obj_dir / "frames", work / "images", dive / "overlay.png")
+    n_images = len(list((work / "images").iterdir()))
+    times = {}
+    t = time.perf_counter()
+    sfm.main({"num_threads": args.threads}, work / "images", work / "sfm", work / "cameras.json")
+    times["sfm_s"] = time.perf_counter() - t
+    t = time.perf_counter()
+    dense.main({"num_threads": args.threads}, work / "sfm", work / "images", work / "dense.ply")
+    times["dense_s"] = time.perf_counter() - t
+    write_json(work / "masks.json", {"missing": []})
+    t = time.perf_counter()
+    cloud.main(
+        {"num_threads": args.threads}, work / "dense.ply", work / "cameras.json",
+        work / "masks.json", obj_dir / "gt_masks", work / "cloud_object.ply",
+        work / "cloud_floor.ply", work / "cloud_segmentation.json",
+    )  # fmt: skip
+    times["segment_s"] = time.perf_counter() - t
+    row = {"seed": seed, **score(work, obj_dir, scene, n_images), **times}
+    if not args.keep:
+        shutil.rmtree(work)
+    return row
+
+
+COLUMNS = [
+    ("seed", "{:d}"), ("model", "{}"), ("frames", "{:d}"), ("registered", "{:.0%}"),
+    ("cam_rms", "{:.3%}"), ("focal_err", "{:.2%}"), ("reproj_px", "{:.2f}"),
+    ("n_sparse", "{:d}"), ("n_dense", "{:d}"), ("dense_ratio", "{:.0f}"), ("dense_med", "{:.3%}"),
+    ("coverage", "{:.1%}"), ("precision", "{:.3f}"), ("recall", "{:.3f}"),
+    ("sfm_s", "{:.0f}"), ("dense_s", "{:.0f}"), ("segment_s", "{:.0f}"),
+]  # fmt: skip
+
+
+def table(rows: list[dict]) -> str:
+    head = " | ".join(name for name, _ in COLUMNS)
+    lines = [head, " | ".join("---" for _ in COLUMNS)]
+    for r in rows:
+        lines.append(" | ".join(fmt.format(r[name]) for name, fmt in COLUMNS))
+    return "\n".join(lines)
+
+
+def aggregate(rows: list[dict], failed: list[int]) -> dict:
+    """Counts of clips meeting each target (a clip sfm failed on meets none) and medians."""
+
+    def med(key):
+        return float(np.median([r[key] for r in rows])) if rows else None
+
+    n = len(rows) + len(failed)
+    return {
+        "sfm_failed_seeds": failed,
+        "clips_registered_90": f"{sum(r['registered'] >= 0.9 for r in rows)}/{n}",
+        "cam_rms_below_1pct": f"{sum(r['cam_rms'] < 0.01 for r in rows)}/{n}",
+        "focal_within_2pct": f"{sum(r['focal_err'] < 0.02 for r in rows)}/{n}",
+        "reproj_below_1px": f"{sum(r['reproj_px'] < 1.0 for r in rows)}/{n}",
+        "dense_ratio_20": f"{sum(r['dense_ratio'] >= 20 for r in rows)}/{n}",
+        "dense_med_below_1pct": f"{sum(r['dense_med'] < 0.01 for r in rows)}/{n}",
+        "coverage_70": f"{sum(r['coverage'] >= 0.7 for r in rows)}/{n}",
+        "precision_90": f"{sum(r['precision'] >= 0.9 for r in rows)}/{n}",
+        "recall_80": f"{sum(r['recall'] >= 0.8 for r in rows)}/{n}",
+        **{f"median_{k}": med(k) for k, _ in COLUMNS[3:]},
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", default="0-9")
+    parser.add_argument("--difficulty", default="normal")
+    parser.add_argument("--frames", type=int, default=None, help="default: 30 to 60 drawn")
+    parser.add_argument("--width", type=int, default=1280)
+    parser.add_argument("--height", type=int, default=720)
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--work", type=Path, default=None, help="default: a temporary folder")
+    parser.add_argument("--keep", action="store_true", help="keep each seed's files")
+    parser.add_argument("--json", type=Path, default=None, help="write rows and aggregate here")
+    args = parser.parse_args()
+    registry = load_registry()
+    root = args.work or Path(tempfile.mkdtemp(prefix="eval_reconstruct-"))
+    rows, failed = [], []
+    for seed in seeds(args.seeds):
+        try:
+            rows.append(run_seed(seed, root, args, registry))
+            print(table(rows[-1:]).splitlines()[-1], flush=True)
+        except sfm.SfmError as exc:
+            failed.append(seed)
+            print(f"seed {seed}: {exc}", file=sys.stderr)
+        if args.json:
+            write_json(args.json, {"rows": rows, "aggregate": aggregate(rows, failed)})
+    print(table(rows))
+    print(json.dumps(aggregate(rows, failed), indent=1))
+
+
+if __name__ == "__main__":
+    main()

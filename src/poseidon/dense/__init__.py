@@ -1,0 +1,65 @@
+"""The dense stage (paper 3.7): a dense point cloud with colours and normals from the sfm model.
+
+One class per backend behind one interface (:class:`DenseBackend`); ``auto`` takes the first of
+``BACKENDS`` that can run here, so a GPU build of pycolmap gets PatchMatch and a CPU gets the
+SGM backend.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+
+from poseidon.cloud import write_ply
+from poseidon.dense.base import DenseBackend
+from poseidon.dense.cpu_mvs import CpuMvs
+from poseidon.dense.patchmatch import PatchMatch
+
+BACKENDS: dict[str, type[DenseBackend]] = {"patchmatch": PatchMatch, "cpu": CpuMvs}
+
+default_conf = {"backend": "auto", "num_threads": -1, "cpu": {}, "patchmatch": {}}
+
+
+def pick_backend(name: str) -> type[DenseBackend]:
+    """The backend class called ``name``; ``auto``: the first that can run on this machine."""
+    if name == "auto":
+        for cls in BACKENDS.values():
+            if cls.unavailable() is None:
+                return cls
+        raise RuntimeError("no dense backend can run here")
+    if name not in BACKENDS:
+        raise ValueError(
+            f"dense.backend: expected auto or one of {', '.join(BACKENDS)}, got {name!r}"
+        )
+    why = BACKENDS[name].unavailable()
+    if why:
+        raise RuntimeError(f"dense backend {name!r} cannot run here: {why}")
+    return BACKENDS[name]
+
+
+def load_backend(conf: dict | None = None) -> DenseBackend:
+    """The configured backend, with its own options and the stage's thread count."""
+    conf = {**default_conf, **(conf or {})}
+    cls = pick_backend(conf["backend"])
+    return cls({**conf.get(cls.name, {}), "num_threads": conf["num_threads"]})
+
+
+def main(conf: dict, sfm_dir: Path, image_dir: Path, output: Path) -> Path:
+    """Write the dense cloud of the sfm model (COLMAP frame) to ``output`` (PLY)."""
+    backend = load_backend(conf)
+    output = Path(output)
+    output.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=output.parent, prefix=".dense-") as work:
+        cloud = backend.reconstruct(Path(sfm_dir), Path(image_dir), Path(work))
+    return write_ply(output, cloud, [f"backend {backend.name}", "frame colmap (unscaled)"])
+
+
+__all__ = [
+    "BACKENDS",
+    "CpuMvs",
+    "DenseBackend",
+    "PatchMatch",
+    "load_backend",
+    "main",
+    "pick_backend",
+]

@@ -1,0 +1,126 @@
+"""The segmenter interface: every backend of the segment stage is one subclass in its own file.
+
+A backend turns the object's frames (and whatever else it ``requires``) into one
+:class:`FrameMask` per frame: a mask, or none with the reason. Writing the masks, the convex
+hull and ``masks.json`` are the stage's, not the backend's (see ``poseidon.segment.main``).
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import ClassVar
+
+import numpy as np
+
+from poseidon.cad import DEFAULT_PROMPT
+
+INPUTS = ("prompt", "masks", "cameras", "dense")
+"""What a backend may require beyond the frames (fields of :class:`SegmentInputs`)."""
+SUFFIXES = {".png", ".jpg", ".jpeg"}
+
+
+def deep_merge(base: Mapping, update: Mapping) -> dict:
+    """``base`` with ``update`` merged in, mappings key by key (neither is changed)."""
+    out = dict(base)
+    for key, value in update.items():
+        if isinstance(value, Mapping) and isinstance(out.get(key), Mapping):
+            out[key] = deep_merge(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+@dataclass
+class FrameMask:
+    """One frame's result: a bool (H, W) mask, or None with ``reason``.
+
+    ``box`` is ``[x0, y0, x1, y1]`` in pixel edges; ``score`` is the backend's confidence in
+    [0, 1] (detector score, fraction of the object in view, 1 for a given mask).
+    """
+
+    mask: np.ndarray | None
+    box: list[float] | None = None
+    score: float | None = None
+    reason: str | None = None
+
+
+@dataclass
+class SegmentInputs:
+    """What the stage hands a backend: frames by stem and the inputs it may require.
+
+    ``masks`` are the dive's own masks by stem (raw frame size; ``crop`` is the dive's crop,
+    applied to the frames before this stage); ``cameras`` is cameras.json and ``dense`` the
+    dense cloud (PLY), both in COLMAP's unscaled frame.
+    """
+
+    images: dict[str, Path]
+    prompt: str = DEFAULT_PROMPT
+    masks: dict[str, Path] = field(default_factory=dict)
+    crop: list[int] | None = None
+    cameras: Path | None = None
+    dense: Path | None = None
+
+    @classmethod
+    def from_files(
+        cls,
+        images_dir: str | Path,
+        prompt: str | None = None,
+        masks: list[str | Path] = (),
+        crop: list[int] | None = None,
+        cameras: str | Path | None = None,
+        dense: str | Path | None = None,
+    ) -> SegmentInputs:
+        """Inputs from the stage's files: the frames of ``images_dir``, the dive's mask files."""
+        images = {p.stem: p for p in sorted(Path(images_dir).iterdir()) if p.suffix in SUFFIXES}
+        if not images:
+            raise ValueError(f"{images_dir}: no frames to segment")
+        return cls(
+            images=images,
+            prompt=prompt or DEFAULT_PROMPT,
+            masks={Path(p).stem: Path(p) for p in masks},
+            crop=crop,
+            cameras=Path(cameras) if cameras else None,
+            dense=Path(dense) if dense else None,
+        )
+
+
+class Segmenter(ABC):
+    """A segmentation backend, named by ``name`` in the config and configured by ``conf``.
+
+    ``default_conf`` lists every key a backend takes; an unknown key is an error, so that a
+    misspelt setting in the config never goes unnoticed. ``requires`` names the inputs beyond
+    the frames; the workflow adds the matching files (and so the DAG edges) from it.
+    ``info`` is what a run found worth recording (written to masks.json).
+    """
+
+    name: ClassVar[str]
+    default_conf: ClassVar[dict] = {}
+    requires: ClassVar[tuple[str, ...]] = ()
+
+    def __init__(self, conf: dict | None = None):
+        conf = dict(conf or {})
+        unknown = sorted(set(conf) - set(self.default_conf))
+        if unknown:
+            known = ", ".join(sorted(self.default_conf)) or "none"
+            raise ValueError(
+                f"segment backend '{self.name}': unknown setting(s) {', '.join(unknown)} "
+                f"(known: {known})"
+            )
+        self.conf = deep_merge(self.default_conf, conf)
+        self.info: dict = {}
+
+    def check(self, inputs: SegmentInputs | None = None) -> None:
+        """Raise before any heavy work if the backend cannot run: a required input is not
+        given (when ``inputs`` are), or, in subclasses, e.g. the weights are missing."""
+        if inputs is None:
+            return
+        absent = [need for need in self.requires if not getattr(inputs, need)]
+        if absent:
+            raise ValueError(f"segment backend '{self.name}' needs {', '.join(absent)}")
+
+    @abstractmethod
+    def segment(self, inputs: SegmentInputs) -> dict[str, FrameMask]:
+        """One FrameMask per stem of ``inputs.images``."""

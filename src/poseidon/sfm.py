@@ -1,0 +1,283 @@
+"""The sfm stage (paper 3.7): COLMAP structure-from-motion of one clip, in-process with pycolmap.
+
+SIFT on contrast-equalised frames (deep-sea footage is dark and flat), sequential matching
+along the clip (exhaustive for short clips, where a wide baseline between few frames needs
+every pair), incremental mapping with one shared pinhole camera: unknown intrinsics are
+refined (f, cx, cy), the dive's known camera is held fixed. The largest model is kept.
+
+COLMAP's sequential matcher pairs images by database id, not by name, so the frames are added
+to the database one by one in time order (name order, as in the dive format).
+
+COLMAP puts the origin of pixel coordinates at the corner of the first pixel, OpenCV at its
+centre: principal points are shifted by half a pixel on the way in and out (``to_opencv``).
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pycolmap
+
+from poseidon.io import write_json
+from poseidon.transforms import invert
+
+IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg"}
+
+default_conf = {
+    "camera_model": "SIMPLE_PINHOLE",
+    "refine_principal_point": True,
+    "principal_point_min_frames": 20,
+    "focal_length_factor": 1.2,
+    "max_num_features": 4096,
+    "peak_threshold": 0.004,
+    "clahe_clip": 2.0,
+    "matching": "auto",
+    "overlap": 10,
+    "exhaustive_max_images": 20,
+    "min_num_inliers": 15,
+    "num_threads": -1,
+    "seed": 0,
+}
+
+
+class SfmError(RuntimeError):
+    """Structure-from-motion could not reconstruct the clip."""
+
+
+def list_images(image_dir: Path) -> list[str]:
+    """Image file names of ``image_dir`` in time order (name order)."""
+    names = sorted(p.name for p in Path(image_dir).iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+    if not names:
+        raise SfmError(f"{image_dir}: no images to reconstruct")
+    return names
+
+
+def to_opencv(K: np.ndarray) -> np.ndarray:
+    """OpenCV intrinsics (pixel centres at integers) of a COLMAP calibration matrix."""
+    K = np.array(K, dtype=float)
+    K[:2, 2] -= 0.5
+    return K
+
+
+def known_camera(camera: dict | None, crop: list[int] | None = None) -> tuple[str, list] | None:
+    """COLMAP (model, params) of the dive's known camera, principal point moved into the crop.
+
+    ``camera`` is dive.yaml's ``{model: PINHOLE, params: [fx, fy, cx, cy]}`` (or SIMPLE_PINHOLE
+    with ``[f, cx, cy]``) of the full frame, in OpenCV pixels; ``crop`` is the dive's
+    ``[x0, y0, x1, y1]``.
+    """
+    if not camera:
+        return None
+    model, params = camera.get("model"), [float(p) for p in camera.get("params", [])]
+    n = {"SIMPLE_PINHOLE": 3, "PINHOLE": 4}.get(model)
+    if n is None:
+        raise ValueError(
+            f"dive.yaml camera.model: expected PINHOLE or SIMPLE_PINHOLE, got {model!r}"
+        )
+    if len(params) != n:
+        raise ValueError(f"dive.yaml camera.params: {model} takes {n} numbers, got {len(params)}")
+    x0, y0 = (crop[0], crop[1]) if crop else (0, 0)
+    params[-2] += 0.5 - x0
+    params[-1] += 0.5 - y0
+    return model, params
+
+
+def _contrast_copies(image_dir: Path, names: list[str], out_dir: Path, clip: float) -> Path:
+    """Grey CLAHE copies of the frames for feature extraction (same names)."""
+    clahe = cv2.createCLAHE(clipLimit=clip, tileGridSize=(8, 8))
+    for name in names:
+        grey = cv2.imread(str(image_dir / name), cv2.IMREAD_GRAYSCALE)
+        if grey is None:
+            raise SfmError(f"{image_dir / name}: cannot be decoded as an image")
+        cv2.imwrite(str(out_dir / name), clahe.apply(grey))
+    return out_dir
+
+
+def _reader_options(conf: dict, camera: tuple[str, list] | None) -> pycolmap.ImageReaderOptions:
+    opts = pycolmap.ImageReaderOptions()
+    opts.default_focal_length_factor = conf["focal_length_factor"]
+    if camera is None:
+        opts.camera_model = conf["camera_model"]
+    else:
+        opts.camera_model = camera[0]
+        opts.camera_params = ",".join(f"{p:.10g}" for p in camera[1])
+    return opts
+
+
+def create_database(
+    database: Path, image_dir: Path, names: list[str], reader: pycolmap.ImageReaderOptions
+) -> None:
+    """A database with one shared camera and the images added in the order of ``names``."""
+    pycolmap.Database.open(database).close()
+    for i, name in enumerate(names):
+        if i == 1:
+            reader.existing_camera_id = 1
+        pycolmap.import_images(
+            database, image_dir, pycolmap.CameraMode.SINGLE, image_names=[name], options=reader
+        )
+
+
+def extract(database: Path, image_dir: Path, names: list[str], conf: dict, reader) -> None:
+    """SIFT keypoints and descriptors of every image into the database."""
+    opts = pycolmap.FeatureExtractionOptions()
+    opts.num_threads = conf["num_threads"]
+    opts.sift.max_num_features = conf["max_num_features"]
+    opts.sift.peak_threshold = conf["peak_threshold"]
+    pycolmap.extract_features(
+        database,
+        image_dir,
+        image_names=names,
+        camera_mode=pycolmap.CameraMode.SINGLE,
+        reader_options=reader,
+        extraction_options=opts,
+        device=pycolmap.Device.auto,
+    )
+
+
+def matching_mode(conf: dict, n_images: int) -> str:
+    """``sequential`` or ``exhaustive``: ``auto`` takes every pair of a short clip."""
+    mode = conf["matching"]
+    if mode == "auto":
+        return "exhaustive" if n_images <= conf["exhaustive_max_images"] else "sequential"
+    if mode not in ("sequential", "exhaustive"):
+        raise ValueError(f"sfm.matching: expected auto, sequential or exhaustive, got {mode!r}")
+    return mode
+
+
+def match(database: Path, mode: str, conf: dict) -> None:
+    """Match image pairs and verify them geometrically (two-view geometry)."""
+    opts = pycolmap.FeatureMatchingOptions()
+    opts.num_threads = conf["num_threads"]
+    verify = pycolmap.TwoViewGeometryOptions()
+    verify.min_num_inliers = conf["min_num_inliers"]
+    verify.ransac.random_seed = conf["seed"]
+    if mode == "sequential":
+        pairing = pycolmap.SequentialPairingOptions()
+        pairing.overlap = conf["overlap"]
+        pycolmap.match_sequential(database, opts, pairing, verify, device=pycolmap.Device.auto)
+    else:
+        pycolmap.match_exhaustive(
+            database,
+            opts,
+            pycolmap.ExhaustivePairingOptions(),
+            verify,
+            device=pycolmap.Device.auto,
+        )
+
+
+def map_incremental(
+    database: Path, image_dir: Path, work_dir: Path, conf: dict, fixed_intrinsics: bool
+) -> pycolmap.Reconstruction:
+    """Incremental mapping; the model with the most registered images."""
+    opts = pycolmap.IncrementalPipelineOptions()
+    opts.num_threads = conf["num_threads"]
+    opts.random_seed = conf["seed"]
+    opts.min_num_matches = conf["min_num_inliers"]
+    opts.ba_refine_focal_length = not fixed_intrinsics
+    # The principal point is refined only in the final adjustment (refine_principal_point):
+    # COLMAP's mapper drifts it while few images constrain it.
+    opts.ba_refine_principal_point = False
+    opts.ba_refine_extra_params = not fixed_intrinsics
+    opts.mapper.abs_pose_refine_focal_length = not fixed_intrinsics
+    opts.mapper.abs_pose_refine_extra_params = not fixed_intrinsics
+    models = pycolmap.incremental_mapping(database, image_dir, work_dir, opts)
+    if not models:
+        raise SfmError(
+            f"{database}: COLMAP registered no image pair; the clip may lack texture or overlap"
+        )
+    return max(models.values(), key=lambda r: (r.num_reg_images(), r.num_points3D()))
+
+
+def refine_principal_point(rec: pycolmap.Reconstruction, num_threads: int) -> None:
+    """Global bundle adjustment of the whole model with f, cx and cy free."""
+    opts = pycolmap.BundleAdjustmentOptions()
+    opts.refine_principal_point = True
+    opts.print_summary = False
+    opts.ceres.solver_options.num_threads = num_threads
+    pycolmap.bundle_adjustment(rec, opts)
+
+
+def reprojection_errors(rec: pycolmap.Reconstruction) -> np.ndarray:
+    """Reprojection error (px) of every observation of every 3D point."""
+    errors = []
+    for image in rec.images.values():
+        if not image.has_pose:
+            continue
+        obs = [p for p in image.points2D if p.has_point3D()]
+        if not obs:
+            continue
+        xy = np.array([p.xy for p in obs])
+        xyz = np.array([rec.points3D[p.point3D_id].xyz for p in obs])
+        uv = image.camera.img_from_cam(image.cam_from_world() * xyz, check_cheirality=False)
+        errors.append(np.linalg.norm(uv - xy, axis=1))
+    return np.concatenate(errors) if errors else np.zeros(0)
+
+
+def cameras_report(rec: pycolmap.Reconstruction, names: list[str]) -> dict:
+    """cameras.json: K and T_cam2world of each registered frame (COLMAP frame), failed frames."""
+    frames = {}
+    for image in sorted(rec.images.values(), key=lambda im: im.name):
+        if not image.has_pose:
+            continue
+        cam = image.camera
+        T_world2cam = np.vstack([image.cam_from_world().matrix(), [0.0, 0.0, 0.0, 1.0]])
+        frames[Path(image.name).stem] = {
+            "K": to_opencv(cam.calibration_matrix()),
+            "T_cam2world": invert(T_world2cam),
+            "width": int(cam.width),
+            "height": int(cam.height),
+        }
+    errors = reprojection_errors(rec)
+    return {
+        "units": "unscaled",
+        "frames": frames,
+        "failed": [Path(n).stem for n in names if Path(n).stem not in frames],
+        "reprojection_error_px": float(np.median(errors)) if len(errors) else None,
+        "n_points3D": int(rec.num_points3D()),
+    }
+
+
+def main(
+    conf: dict,
+    image_dir: Path,
+    output_dir: Path,
+    cameras_json: Path,
+    camera: dict | None = None,
+    crop: list[int] | None = None,
+) -> Path:
+    """Reconstruct the frames of ``image_dir`` into ``output_dir`` (COLMAP model and
+    database.db) and write ``cameras_json``; ``camera``/``crop`` are dive.yaml's. Returns
+    ``output_dir``. COLMAP logs to stderr (file descriptor 2)."""
+    conf = {**default_conf, **(conf or {})}
+    image_dir, output_dir = Path(image_dir), Path(output_dir)
+    names = list_images(image_dir)
+    known = known_camera(camera, crop)
+    mode = matching_mode(conf, len(names))
+    if output_dir.exists():
+        shutil.rmtree(output_dir)
+    output_dir.mkdir(parents=True)
+    database = output_dir / "database.db"
+    pycolmap.set_random_seed(conf["seed"])
+    reader = _reader_options(conf, known)
+    with tempfile.TemporaryDirectory(dir=output_dir) as tmp:
+        tmp = Path(tmp)
+        features_dir = image_dir
+        if conf["clahe_clip"] > 0:
+            features_dir = _contrast_copies(image_dir, names, tmp, conf["clahe_clip"])
+        create_database(database, features_dir, names, reader)
+        extract(database, features_dir, names, conf, reader)
+        match(database, mode, conf)
+        models = tmp / "models"
+        models.mkdir()
+        rec = map_incremental(database, image_dir, models, conf, known is not None)
+    enough = rec.num_reg_images() >= conf["principal_point_min_frames"]
+    if conf["refine_principal_point"] and enough and known is None:
+        refine_principal_point(rec, conf["num_threads"])
+    rec.write(output_dir)
+    report = cameras_report(rec, names)
+    write_json(cameras_json, report)
+    return output_dir

@@ -1,0 +1,147 @@
+"""Dense reconstruction: rectification geometry, backend choice, and the CPU backend's cloud
+scored against the true surfaces of a synthetic clip."""
+
+from __future__ import annotations
+
+import shutil
+
+import numpy as np
+import pycolmap
+import pytest
+from scipy.spatial import cKDTree
+
+from poseidon import dense, sfm
+from poseidon.align import align_cameras, apply_sim3
+from poseidon.cad import load_registry
+from poseidon.cloud import depth_points, load_views, read_ply, surface_distance
+from poseidon.dense.base import SparseView
+from poseidon.dense.cpu_mvs import Rectified
+from poseidon.io import read_json
+from poseidon.preprocess import preprocess_images
+from poseidon.render import Renderer
+from poseidon.synth import build_scene, generate_dive, plan_dive
+from poseidon.transforms import invert
+
+SEED, N_FRAMES, W, H = 5, 24, 480, 270
+CLIP = slice(5, 17)
+
+
+def look(center, target) -> SparseView:
+    """A 640x480 view at ``center`` looking at ``target`` (world z up)."""
+    z = np.asarray(target, float) - center
+    z /= np.linalg.norm(z)
+    x = np.cross(z, [0.0, 0.0, 1.0])
+    x /= np.linalg.norm(x)
+    R = np.stack([x, np.cross(z, x), z])
+    K = np.array([[500.0, 0, 319.5], [0, 500.0, 239.5], [0, 0, 1]])
+    return SparseView("v", K, R, -R @ center, 640, 480, np.zeros(0, np.int64))
+
+
+def test_rectified_pair_aligns_rows_and_gives_back_depth():
+    a = look(np.array([0.0, -3.0, 2.0]), [0, 0, 0])
+    b = look(np.array([0.4, -2.9, 2.1]), [0.1, 0, 0])
+    rect = Rectified(a, b, 4.0)
+    assert rect.ok
+    X = np.random.default_rng(0).uniform(-0.5, 0.5, (50, 3))
+    rows = []
+    for key, v in (("a", a), ("b", b)):
+        uv = (X @ v.R.T + v.t) @ v.K.T
+        q = (uv / uv[:, 2:]) @ rect.homography(key).T
+        rows.append(q[:, :2] / q[:, 2:])
+    np.testing.assert_allclose(rows[0][:, 1], rows[1][:, 1], atol=1e-6)
+    np.testing.assert_allclose(rows[0][:, 0] - rows[1][:, 0], rect.disparity(X), atol=1e-6)
+    z_rect = rect.f * rect.baseline / (rect.disparity(X) - (rect.cx["a"] - rect.cx["b"]))
+    np.testing.assert_allclose(z_rect, (X - a.center) @ rect.R[2], rtol=1e-9)
+
+
+def test_backend_choice():
+    assert dense.pick_backend("cpu") is dense.CpuMvs
+    if not pycolmap.has_cuda:
+        assert dense.pick_backend("auto") is dense.CpuMvs
+        with pytest.raises(RuntimeError, match="CUDA"):
+            dense.pick_backend("patchmatch")
+    with pytest.raises(ValueError, match="dense.backend"):
+        dense.pick_backend("openmvs")
+    with pytest.raises(ValueError, match="unknown option"):
+        dense.load_backend({"backend": "cpu", "cpu": {"windw": 3}})
+
+
+@pytest.fixture(scope="module")
+def reconstruction(tmp_path_factory):
+    """A 12-frame clip through sfm (the dive's true camera, to score dense alone) and dense."""
+    root = tmp_path_factory.mktemp("dense")
+    dive = generate_dive(root / "dive", SEED, n_objects=1, n_frames=N_FRAMES, width=W, height=H)
+    obj = next(p for p in dive.iterdir() if p.is_dir())
+    frames = root / "frames"
+    frames.mkdir()
+    for path in sorted((obj / "frames").iterdir())[CLIP]:
+        shutil.copy(path, frames / path.name)
+    preprocess_images(frames, root / "images", dive / "overlay.png")
+    gt = read_json(obj / "gt.json")
+    K = np.array(gt["K"])
+    camera = {"model": "PINHOLE", "params": [K[0, 0], K[1, 1], K[0, 2], K[1, 2]]}
+    sfm.main({"num_threads": 2}, root / "images", root / "sfm", root / "cameras.json", camera)
+    conf = {"backend": "auto", "num_threads": 2}
+    dense.main(conf, root / "sfm", root / "images", root / "dense.ply")
+    return root, gt
+
+
+@pytest.fixture(scope="module")
+def truth(reconstruction):
+    """Dense points in the true floor frame, the true meshes, the visible object surface."""
+    root, gt = reconstruction
+    spec = plan_dive(SEED, 1, "normal", N_FRAMES, W, H)[0]
+    scene = build_scene(spec, load_registry()[spec.model])
+    obj = scene.coat.copy().apply_transform(scene.T_obj2floor)
+    views = load_views(root / "cameras.json")
+    stems = sorted(views)
+    T_cam2floor = {s: invert(np.array(gt["frames"][s]["T_floor2cam"])) for s in stems}
+    est = np.array([views[s].T_cam2world for s in stems])
+    true = np.array([T_cam2floor[s] for s in stems])
+    s, R, t = align_cameras(est, true)
+    cloud = read_ply(root / "dense.ply")
+    K = np.array(gt["K"])
+    samples = []
+    with Renderer(W, H) as renderer:
+        for stem in stems:
+            f = gt["frames"][stem]
+            out = renderer.render(
+                [scene.floor.mesh, scene.coat],
+                [np.array(f["T_floor2cam"]), np.array(f["T_obj2cam"])],
+                K,
+                color=False,
+            )
+            samples.append(depth_points(out.depth, K, T_cam2floor[stem], out.masks[1])[::5])
+    distance = np.linalg.norm(true[:, :3, 3] - obj.centroid, axis=1).mean()
+    return {
+        "points": apply_sim3(s, R, t, cloud.points),
+        "cloud": cloud,
+        "meshes": [scene.floor.mesh, obj],
+        "visible_object": np.concatenate(samples),
+        "distance": distance,
+        "sparse": read_json(root / "cameras.json")["n_points3D"],
+    }
+
+
+def test_dense_cloud_lies_on_the_true_surface(truth):
+    d = surface_distance(truth["points"], truth["meshes"])
+    assert len(d) >= 20 * truth["sparse"]
+    assert np.median(d) < 0.01 * truth["distance"], np.median(d)
+    assert np.percentile(d, 90) < 0.03 * truth["distance"], np.percentile(d, 90)
+
+
+def test_dense_cloud_covers_the_visible_object(truth):
+    nearest, _ = cKDTree(truth["points"]).query(truth["visible_object"])
+    assert np.mean(nearest < 0.02) >= 0.7, np.mean(nearest < 0.02)
+
+
+def test_dense_cloud_has_colours_and_normals_facing_the_cameras(truth, reconstruction):
+    root, _ = reconstruction
+    cloud = truth["cloud"]
+    assert cloud.colors is not None and cloud.colors.std() > 1
+    np.testing.assert_allclose(np.linalg.norm(cloud.normals, axis=1), 1.0, atol=1e-3)
+    views = load_views(root / "cameras.json")
+    centre = np.mean([v.T_cam2world[:3, 3] for v in views.values()], axis=0)
+    facing = np.sum(cloud.normals * (centre - cloud.points), axis=1) > 0
+    assert facing.mean() > 0.9
+    assert b"comment backend cpu" in (root / "dense.ply").read_bytes()[:300]

@@ -1,0 +1,165 @@
+"""Structure-from-motion on a short synthetic clip, scored against its true cameras."""
+
+from __future__ import annotations
+
+import shutil
+
+import cv2
+import numpy as np
+import pycolmap
+import pytest
+
+from poseidon import sfm
+from poseidon.align import align_cameras, alignment_rms, sim3_matrix, umeyama
+from poseidon.io import read_json
+from poseidon.preprocess import preprocess_images
+from poseidon.synth import generate_dive
+from poseidon.transforms import invert, make_T, rotation_angle
+
+SEED, N_FRAMES, W, H = 5, 24, 480, 270
+CLIP = slice(5, 19)
+"""14 consecutive frames of the 24-frame fly-by: about 5 degrees apart."""
+
+
+@pytest.fixture(scope="module")
+def clip(tmp_path_factory):
+    """Preprocessed frames of the clip and its ground truth."""
+    root = tmp_path_factory.mktemp("sfm")
+    dive = generate_dive(root / "dive", SEED, n_objects=1, n_frames=N_FRAMES, width=W, height=H)
+    obj = next(p for p in dive.iterdir() if p.is_dir())
+    frames = root / "frames"
+    frames.mkdir()
+    for path in sorted((obj / "frames").iterdir())[CLIP]:
+        shutil.copy(path, frames / path.name)
+    preprocess_images(frames, root / "images", dive / "overlay.png")
+    return root / "images", read_json(obj / "gt.json")
+
+
+def score(cameras: dict, gt: dict) -> dict:
+    """Registered fraction, camera-centre RMS (similarity-aligned) over the mean distance to
+    the object, focal error."""
+    stems = sorted(cameras["frames"])
+    est = np.array([cameras["frames"][s]["T_cam2world"] for s in stems])[:, :3, 3]
+    T_cam2obj = [invert(np.array(gt["frames"][s]["T_obj2cam"])) for s in stems]
+    true = np.array(T_cam2obj)[:, :3, 3]
+    K = np.array(cameras["frames"][stems[0]]["K"])
+    return {
+        "registered": len(stems) / (len(stems) + len(cameras["failed"])),
+        "rms": alignment_rms(est, true) / np.linalg.norm(true, axis=1).mean(),
+        "focal": K[0, 0] / gt["K"][0][0] - 1.0,
+        "K": K,
+    }
+
+
+@pytest.fixture(scope="module")
+def estimated(clip, tmp_path_factory):
+    """Unknown intrinsics; the principal point stays at the centre (a short clip does not
+    constrain it)."""
+    images, _ = clip
+    out = tmp_path_factory.mktemp("estimated")
+    conf = {"refine_principal_point": False, "num_threads": 2}
+    sfm.main(conf, images, out / "sfm", out / "cameras.json")
+    return out
+
+
+def test_unknown_intrinsics_recover_cameras_and_focal(clip, estimated):
+    _, gt = clip
+    cameras = read_json(estimated / "cameras.json")
+    s = score(cameras, gt)
+    assert s["registered"] >= 0.9
+    assert s["rms"] < 0.01, s
+    assert abs(s["focal"]) < 0.05, s  # the initial guess, 1.2 x 480 px, is 54 % off
+    assert cameras["reprojection_error_px"] < 1.0
+    assert cameras["units"] == "unscaled" and cameras["n_points3D"] > 200
+    frame = next(iter(cameras["frames"].values()))
+    assert (frame["width"], frame["height"]) == (W, H)
+    T = np.array(frame["T_cam2world"])
+    np.testing.assert_allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-9)
+
+
+def test_model_files_and_time_order_in_database(estimated):
+    for name in ("cameras.bin", "images.bin", "points3D.bin", "database.db"):
+        assert (estimated / "sfm" / name).is_file()
+    assert not [p for p in (estimated / "sfm").iterdir() if p.is_dir()]
+    db = pycolmap.Database.open(estimated / "sfm" / "database.db")
+    images = sorted(db.read_all_images(), key=lambda im: im.image_id)
+    n_cameras = db.num_cameras()
+    db.close()
+    names = [im.name for im in images]
+    assert names == sorted(names) and n_cameras == 1
+    rec = pycolmap.Reconstruction(estimated / "sfm")
+    assert rec.num_cameras() == 1 and rec.num_reg_images() >= 13
+
+
+def test_known_camera_is_kept_and_a_bad_frame_is_listed_as_failed(clip, tmp_path):
+    images, gt = clip
+    local = tmp_path / "images"
+    shutil.copytree(images, local)
+    noise = np.random.default_rng(0).integers(0, 256, (H, W, 3), dtype=np.uint8)
+    cv2.imwrite(str(local / "000099.png"), noise)
+    K = np.array(gt["K"])
+    crop = [10, 20, 10 + W, 20 + H]
+    camera = {"model": "PINHOLE", "params": [K[0, 0], K[1, 1], K[0, 2] + 10, K[1, 2] + 20]}
+    out = sfm.main(
+        {"num_threads": 2}, local, tmp_path / "sfm", tmp_path / "cameras.json", camera, crop
+    )
+    cameras = read_json(tmp_path / "cameras.json")
+    assert "000099" in cameras["failed"]
+    s = score({**cameras, "failed": []}, gt)
+    np.testing.assert_allclose(s["K"], K, atol=1e-6)
+    assert s["rms"] < 0.01, s
+    assert out == tmp_path / "sfm"
+
+
+def test_matching_mode_and_camera_checks():
+    conf = {**sfm.default_conf, "exhaustive_max_images": 20}
+    assert sfm.matching_mode(conf, 12) == "exhaustive"
+    assert sfm.matching_mode(conf, 40) == "sequential"
+    assert sfm.matching_mode({**conf, "matching": "sequential"}, 5) == "sequential"
+    with pytest.raises(ValueError, match="matching"):
+        sfm.matching_mode({**conf, "matching": "vocab"}, 5)
+    assert sfm.known_camera(None) is None
+    assert sfm.known_camera({"model": "SIMPLE_PINHOLE", "params": [500, 320, 240]}, [20, 10, 0, 0])[
+        1
+    ] == [500.0, 300.5, 230.5]
+    with pytest.raises(ValueError, match="takes 4 numbers"):
+        sfm.known_camera({"model": "PINHOLE", "params": [500, 320, 240]})
+    with pytest.raises(ValueError, match="camera.model"):
+        sfm.known_camera({"model": "OPENCV", "params": [1, 2, 3, 4]})
+
+
+def test_clip_without_overlap_raises(tmp_path):
+    images = tmp_path / "images"
+    images.mkdir()
+    rng = np.random.default_rng(1)
+    for k in range(3):
+        cv2.imwrite(str(images / f"{k:06d}.png"), rng.integers(0, 256, (120, 160, 3), np.uint8))
+    with pytest.raises(sfm.SfmError, match="registered no image pair"):
+        sfm.main({"num_threads": 1}, images, tmp_path / "sfm", tmp_path / "cameras.json")
+
+
+def test_umeyama_recovers_a_similarity_and_cameras_fix_its_rotation():
+    rng = np.random.default_rng(4)
+    R = cv2.Rodrigues(np.array([0.3, -0.5, 0.2]))[0]
+    src = rng.normal(size=(30, 3))
+    s, R_est, t = umeyama(src, 2.5 * src @ R.T + [1.0, -2.0, 0.5])
+    assert s == pytest.approx(2.5)
+    np.testing.assert_allclose(R_est, R, atol=1e-9)
+    np.testing.assert_allclose(t, [1.0, -2.0, 0.5], atol=1e-9)
+    # Cameras on a short arc: their centres fix the rotation about the arc's chord poorly,
+    # their axes fix it well.
+    angles = np.linspace(0.0, 0.4, 8)
+    poses = []
+    for a in angles:
+        c = 3.0 * np.array([np.cos(a), np.sin(a), 0.6])
+        z = -c / np.linalg.norm(c)
+        x = np.cross(z, [0.0, 0.0, 1.0])
+        x /= np.linalg.norm(x)
+        poses.append(make_T(np.column_stack([x, np.cross(z, x), z]), c))
+    true = np.array(poses)
+    noisy = true.copy()
+    noisy[:, :3, 3] += rng.normal(0, 0.003, (8, 3))
+    est = np.array([sim3_matrix(0.5, R.T, [0.2, 0.1, 0.0]) @ T for T in noisy])
+    est[:, :3, :3] /= 0.5
+    _, R_fit, _ = align_cameras(est, true)
+    assert np.degrees(rotation_angle(R_fit @ R.T, np.eye(3))) < 0.1

@@ -1,0 +1,323 @@
+"""The dive's burial table, its GeoPackage and the summary, from hand-made stage files.
+
+``object_results`` writes the files the upstream stages would (images, masks, hypotheses,
+cameras, clouds) for a known pose, then runs scale, refine_pose and burial on them; the
+other survey tests build on it.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import geopandas as gpd
+import numpy as np
+import open3d as o3d
+import pandas as pd
+import pytest
+import trimesh
+from scipy.spatial.transform import Rotation
+
+from poseidon.aggregate import run_refine, run_scale
+from poseidon.burial import run_burial
+from poseidon.cad import load_registry
+from poseidon.io import write_json
+from poseidon.render import Renderer
+from poseidon.survey import COLUMNS, dive_table, run_dive_table, run_summary, to_geodataframe
+from poseidon.transforms import apply, invert, make_T
+from poseidon.uncertainty import frame_subsets, run_uncertainty
+
+REFINE = {"icp_samples": 500, "icp_rounds": 2}
+LAT0, LON0 = 33.6140, -118.4250
+
+
+def look_at(eye, target) -> np.ndarray:
+    """``T_floor2cam`` of an OpenCV camera at ``eye`` looking at ``target`` (floor z up)."""
+    z = np.asarray(target, float) - eye
+    z /= np.linalg.norm(z)
+    x = np.cross(z, [0, 0, 1.0])
+    x /= np.linalg.norm(x)
+    return invert(make_T(np.column_stack([x, np.cross(z, x), z]), eye))
+
+
+def views(n: int, radius=3.0, height=1.8) -> list[np.ndarray]:
+    angles = np.linspace(-0.9, 0.9, n)
+    eyes = np.column_stack([radius * np.sin(angles), -radius * np.cos(angles), np.full(n, height)])
+    return [look_at(e, [0, 0, 0.2]) for e in eyes]
+
+
+def pose_at_depth(mesh: trimesh.Trimesh, R: np.ndarray, depth: float) -> np.ndarray:
+    """``T_obj2floor`` with rotation ``R`` and the lowest vertex ``depth`` below the floor."""
+    z = (np.asarray(mesh.vertices) @ R.T)[:, 2].min()
+    return make_T(R, [0.0, 0.0, -depth - z])
+
+
+def _cloud(path: Path, points: np.ndarray) -> None:
+    pc = o3d.geometry.PointCloud()
+    pc.points = o3d.utility.Vector3dVector(points)
+    o3d.io.write_point_cloud(str(path), pc)
+
+
+def object_results(
+    folder: Path,
+    cad_name: str = "barrel",
+    depth: float = 0.3,
+    n_frames: int = 6,
+    size=(192, 144),
+    seed: int = 0,
+    s: float = 0.4,
+    label: bool = True,
+) -> dict:
+    """Stage files of one object in ``folder`` (results/<dive>/<object>/) and, with ``label``,
+    its ``gt.json`` there too; returns the paths by name and the true T_obj2floor."""
+    rng = np.random.default_rng(seed)
+    cad = load_registry()[cad_name]
+    mesh = cad.load_mesh()
+    T_obj2floor = pose_at_depth(
+        mesh, Rotation.from_euler("x", 80 + 5 * seed, True).as_matrix(), depth
+    )
+    w, h = size
+    K = np.array([[0.9 * w, 0, (w - 1) / 2], [0, 0.9 * w, (h - 1) / 2], [0, 0, 1]])
+    folder = Path(folder)
+    for sub in ("images", "masks"):
+        (folder / sub).mkdir(parents=True, exist_ok=True)
+    hyps, cams, masks, gt_frames = {}, {}, {}, {}
+    with Renderer(w, h) as renderer:
+        for i, T_floor2cam in enumerate(views(n_frames)):
+            stem = f"{i + 1:06d}"
+            T = T_floor2cam @ T_obj2floor
+            out = renderer.render([mesh], [T], K, ambient=0.3)
+            background = cv2.GaussianBlur(
+                rng.integers(40, 110, (h, w, 3)).astype(np.uint8), (0, 0), 3
+            )
+            img = np.where(out.masks[0][..., None], out.color, background * [0.6, 1.0, 0.9])
+            cv2.imwrite(str(folder / "images" / f"{stem}.png"), img.astype(np.uint8))
+            cv2.imwrite(str(folder / "masks" / f"{stem}.png"), out.masks[0].astype(np.uint8) * 255)
+            ys, xs = np.nonzero(out.masks[0])
+            masks[stem] = {
+                "backend": "provided",
+                "mask": f"{stem}.png",
+                "score": 1.0,
+                "box": [int(xs.min()), int(ys.min()), int(xs.max()) + 1, int(ys.max()) + 1],
+                "area": int(out.masks[0].sum()),
+            }
+            T_cam2world = invert(T_floor2cam)
+            T_cam2world[:3, 3] /= s
+            cams[stem] = {"K": K, "T_cam2world": T_cam2world, "width": w, "height": h}
+            frame = []
+            for j in range(5):
+                noise = Rotation.from_rotvec(rng.normal(scale=0.02 if j == 0 else 0.4, size=3))
+                t = T[:3, 3] + rng.normal(scale=0.02, size=3)
+                if j == 3:
+                    t = 1.6 * t  # a range error, as monocular failures mostly are
+                frame.append(
+                    {
+                        "R": T[:3, :3] @ noise.as_matrix(),
+                        "t": t,
+                        "template_id": j,
+                        "score": 1.0 - 0.1 * j,
+                        "inliers": 40 - 5 * j,
+                        "inlier_ratio": 0.8 - 0.1 * j,
+                        "similarity": 0.7 - 0.05 * j,
+                    }
+                )
+            hyps[stem] = frame
+            gt_frames[stem] = {"T_obj2cam": T, "T_floor2cam": T_floor2cam}
+    samples, _ = trimesh.sample.sample_surface(mesh, 3000, seed=seed)
+    posed = apply(T_obj2floor, samples)
+    floor = np.column_stack([rng.uniform(-2, 2, (3000, 2)), rng.normal(0, 0.005, 3000)])
+    paths = {
+        k: folder / f"{k}.json"
+        for k in ("hypotheses", "cameras", "masks", "scale", "pose", "burial")
+    }
+    _cloud(folder / "cloud_object.ply", posed[posed[:, 2] > 0.01] / s)
+    _cloud(folder / "cloud_floor.ply", floor / s)
+    write_json(
+        paths["hypotheses"], {"units": "m", "backend": "foundpose", "frames": hyps, "missing": []}
+    )
+    write_json(paths["cameras"], {"units": "unscaled", "frames": cams, "failed": []})
+    write_json(
+        paths["masks"], {"units": "px", "backend": "provided", "frames": masks, "missing": []}
+    )
+    clouds = {
+        "cloud_object": folder / "cloud_object.ply",
+        "cloud_floor": folder / "cloud_floor.ply",
+    }
+    run_scale(paths["hypotheses"], paths["cameras"], clouds, paths["scale"], folder / "scaled")
+    run_refine(paths["hypotheses"], paths["scale"], folder / "scaled", cad, paths["pose"], REFINE)
+    run_burial(
+        paths["pose"], folder / "scaled", paths["cameras"], paths["scale"], cad, paths["burial"]
+    )
+    paths.update(images=folder / "images", scaled=folder / "scaled", clouds=clouds, cad=cad)
+    if label:
+        gt = {
+            "units": "m",
+            "burial_depth_m": depth,
+            "K": K,
+            "width": w,
+            "height": h,
+            "T_obj2floor": T_obj2floor,
+            "frames": gt_frames,
+        }
+        paths["gt"] = write_json(folder / "gt.json", gt)
+    paths["T_obj2floor"] = T_obj2floor
+    return paths
+
+
+SETTINGS = {"name": "d1", "date": "2021-07-02", "dump_years": [1947, 1961]}
+
+
+@pytest.fixture(scope="module")
+def dive(tmp_path_factory) -> dict:
+    """Results of a dive: two objects with stage files (one labelled), one whose scale
+    failed, and one refused by the input checks (its position unreadable)."""
+    root = tmp_path_factory.mktemp("results") / "d1"
+    a = object_results(root / "barrel_01", depth=0.25, seed=0)
+    b = object_results(root / "barrel_02", depth=0.35, seed=1, label=False)
+    write_json(
+        root / "barrel_03" / "burial.json",
+        {
+            "units": "m",
+            "stage": "burial",
+            "status": "scale: only 2 registered frame(s) with hypotheses",
+            "cad_model": "barrel",
+            "frames_registered": 2,
+        },
+    )
+    rows = [
+        {
+            "object_id": "barrel_01",
+            "cad_model": "barrel",
+            "lat": LAT0,
+            "lon": LON0,
+            "depth_m": 890.0,
+        },
+        {
+            "object_id": "barrel_02",
+            "cad_model": "barrel",
+            "lat": LAT0 + 5e-4,
+            "lon": LON0,
+            "depth_m": 891.0,
+        },
+        {
+            "object_id": "barrel_03",
+            "cad_model": "barrel",
+            "lat": LAT0,
+            "lon": LON0 + 0.02,
+            "depth_m": None,
+        },
+        {"object_id": "bad_04", "cad_model": "barrel", "lat": "n/a", "lon": LON0, "depth_m": None},
+    ]
+    report = {
+        "dive": "d1",
+        "settings": SETTINGS,
+        "objects": ["barrel_01", "barrel_02", "barrel_03"],
+        "skipped": {"bad_04": "objects.csv line 5, column 'lat': expected a number"},
+        "rows": rows,
+    }
+    files = {
+        o: {k: str(p[k]) for k in ("burial", "masks", "hypotheses", "cameras")}
+        for o, p in (("barrel_01", a), ("barrel_02", b))
+    }
+    files["barrel_01"]["gt"] = str(a["gt"])
+    files["barrel_03"] = {"burial": str(root / "barrel_03" / "burial.json")}
+    write_json(root / "input_report.json", report)
+    return {"root": root, "report": report, "files": files, "a": a, "b": b}
+
+
+def test_table_has_a_row_per_object_in_sheet_order(dive):
+    t = dive_table(dive["report"], dive["files"])
+    assert list(t.columns) == COLUMNS
+    assert t["object_id"].tolist() == ["barrel_01", "barrel_02", "barrel_03", "bad_04"]
+    assert t["status"].tolist()[:3] == [
+        "ok",
+        "ok",
+        "scale: only 2 registered frame(s) with hypotheses",
+    ]
+    assert t["status"][3].startswith("input: objects.csv line 5")
+    ok = t.iloc[:2]
+    np.testing.assert_allclose(ok["burial_depth_m"], [0.25, 0.35], atol=0.02)
+    assert (ok["frames_used"] == 6).all() and t["frames_used"][2] == 2
+    assert ok["backends"].tolist() == ["segment: provided; pose: foundpose; sfm: colmap"] * 2
+    assert t.iloc[2:][["burial_depth_m", "burial_ratio", "confidence"]].isna().all().all()
+    assert t["labelled_burial_depth_m"][0] == 0.25 and np.isnan(t["labelled_burial_depth_m"][1])
+    assert t["burial_depth_error_m"][0] == pytest.approx(t["burial_depth_m"][0] - 0.25)
+    # 2021-07-02 is 74 years after mid-1947 and 60 after mid-1961
+    np.testing.assert_allclose(t["burial_rate_min_cm_yr"][:2], 100 * ok["burial_depth_m"] / 74)
+    np.testing.assert_allclose(t["burial_rate_max_cm_yr"][:2], 100 * ok["burial_depth_m"] / 60)
+    # barrel_01 and _02 are 56 m apart: one region; barrel_03 is 1.9 km east, alone
+    assert t["region"].tolist() == ["R1", "R1", "", ""]
+    assert (ok["tilt_deg"] > 70).all() and (ok["confidence"] > 0.5).all()
+
+
+def test_geopackage_reads_back_as_wgs84_points(dive, tmp_path):
+    out = {
+        k: tmp_path / n
+        for k, n in (("csv", "burial.csv"), ("gpkg", "burial.gpkg"), ("reg", "regions.csv"))
+    }
+    table = run_dive_table(
+        dive["root"] / "input_report.json", dive["files"], out["csv"], out["gpkg"], out["reg"]
+    )
+    gdf = gpd.read_file(out["gpkg"])
+    assert gdf.crs.to_epsg() == 4326
+    assert set(COLUMNS) <= set(gdf.columns)
+    assert gdf["object_id"].tolist() == table["object_id"].tolist()
+    points = gdf.geometry[:3]
+    assert (points.geom_type == "Point").all()
+    np.testing.assert_allclose(points.x, table["lon"][:3])
+    np.testing.assert_allclose(points.y, table["lat"][:3])
+    assert gdf.geometry[3] is None or gdf.geometry[3].is_empty
+    np.testing.assert_allclose(gdf["burial_depth_m"][:2], table["burial_depth_m"][:2])
+    regions = pd.read_csv(out["reg"])
+    assert regions["region"].tolist() == ["R1"] and regions["n_objects"][0] == 2
+    assert regions["burial_depth_mean_m"][0] == pytest.approx(table["burial_depth_m"][:2].mean())
+    csv = pd.read_csv(out["csv"])
+    assert csv["object_id"].tolist() == table["object_id"].tolist()
+
+
+def test_table_without_dump_years_or_regions(dive):
+    report = {**dive["report"], "settings": {"name": "d1", "date": "2021-07-02"}}
+    t = dive_table(report, dive["files"], {"region_distance_m": 10.0})
+    assert t["burial_rate_min_cm_yr"].isna().all() and (t["region"] == "").all()
+
+
+def test_summary_joins_dives(dive, tmp_path):
+    t1 = dive_table(dive["report"], dive["files"])
+    t2 = t1.assign(dive="d2").iloc[:2]
+    t1.to_csv(tmp_path / "a.csv", index=False)
+    t2.to_csv(tmp_path / "b.csv", index=False)
+    s = run_summary([tmp_path / "a.csv", tmp_path / "b.csv"], tmp_path / "summary.csv")
+    assert s["dive"].tolist() == ["d1"] * 4 + ["d2"] * 2
+    assert pd.read_csv(tmp_path / "summary.csv")["object_id"].tolist() == s["object_id"].tolist()
+    assert to_geodataframe(s).crs.to_epsg() == 4326
+
+
+def test_uncertainty_over_frame_subsets_reaches_the_table(dive, tmp_path):
+    a = dive["a"]
+    conf = {"n_subsets": 3, "fraction": 0.7, "seed": 1}
+    stages = {"refine_pose": REFINE}
+    out = run_uncertainty(
+        a["hypotheses"], a["cameras"], a["clouds"], a["cad"], tmp_path / "u.json", conf, stages
+    )
+    assert out["status"] == "ok" and out["n_ok"] == 3 and len(out["subsets"]) == 3
+    assert all(len(s["frames"]) == 4 for s in out["subsets"])
+    assert len({tuple(s["frames"]) for s in out["subsets"]}) > 1
+    depths = [s["burial_depth_m"] for s in out["subsets"]]
+    assert out["burial_depth_std_m"] == pytest.approx(np.std(depths, ddof=1))
+    assert out["burial_depth_mean_m"] == pytest.approx(0.25, abs=0.03)
+    assert 0 < out["burial_depth_std_m"] < 0.05
+    files = {
+        **dive["files"],
+        "barrel_01": {**dive["files"]["barrel_01"], "uncertainty": str(tmp_path / "u.json")},
+    }
+    t = dive_table(dive["report"], files)
+    assert t["burial_depth_std_m"][0] == pytest.approx(out["burial_depth_std_m"])
+    assert t["burial_rate_std_cm_yr"][0] == pytest.approx(100 * out["burial_depth_std_m"] / 74)
+    assert np.isnan(t["burial_depth_std_m"][1])
+
+
+def test_frame_subsets_are_reproducible():
+    stems = [f"{i:06d}" for i in range(10)]
+    a, b = frame_subsets(stems, 6, 0.7, 3), frame_subsets(stems, 6, 0.7, 3)
+    assert a == b and len(a) == 6 and all(len(s) == 7 and s == sorted(s) for s in a)
+    assert frame_subsets(stems[:3], 2, 0.5, 0) == [stems[:3]] * 2

@@ -1,0 +1,58 @@
+# Monocular coarse pose (paper 3.8): FoundPose templates once per CAD model, shared by every
+# object and dive that uses it, and H pose hypotheses per frame of each object.
+from poseidon.templates import TemplateRule
+
+# Input functions: the template set of each CAD model, keyed by the templates settings.
+TEMPLATES = TemplateRule(config["templates"], RESULTS, DIVES)
+
+
+wildcard_constraints:
+    model=NAME,
+    key="[0-9a-f]{12}",
+
+
+rule templates:
+    input:
+        mesh=TEMPLATES.mesh,
+    output:
+        templates=directory(f"{RESULTS}/templates/{{model}}/{{key}}"),
+    log:
+        f"{RESULTS}/templates/{{model}}/logs/templates-{{key}}.log",
+    benchmark:
+        f"{RESULTS}/templates/{{model}}/benchmarks/templates-{{key}}.tsv"
+    conda:
+        "../envs/poseidon.yaml"
+    threads: 2
+    resources:
+        mem_mb=8000,
+    params:
+        registry=config["cad_registry"],
+        conf=config["templates"],
+    script:
+        "../scripts/templates.py"
+
+
+rule coarse_pose:
+    input:
+        images=f"{RESULTS}/{{dive}}/{{object}}/images",
+        masks=f"{RESULTS}/{{dive}}/{{object}}/masks.json",
+        cameras=f"{RESULTS}/{{dive}}/{{object}}/cameras.json",
+        templates=TEMPLATES.folder,
+    output:
+        hypotheses=f"{RESULTS}/{{dive}}/{{object}}/hypotheses.json",
+    log:
+        f"{RESULTS}/{{dive}}/{{object}}/logs/coarse_pose.log",
+    benchmark:
+        f"{RESULTS}/{{dive}}/{{object}}/benchmarks/coarse_pose.tsv"
+    conda:
+        "../envs/poseidon.yaml"
+    threads: 2
+    resources:
+        mem_mb=4000,
+    params:
+        conf=config["coarse_pose"],
+    script:
+        "../scripts/coarse_pose.py"
+
+
+OBJECT_PRODUCTS.append(f"{RESULTS}/{{dive}}/{{object}}/hypotheses.json")

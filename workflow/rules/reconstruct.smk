@@ -1,0 +1,79 @@
+# Segmented 3D reconstruction (paper 3.7): cameras and sparse model, dense cloud, object/floor split.
+
+
+# Params function: the dive's known intrinsics (dive.yaml `camera`), or None to estimate them.
+# A lambda, as `snakemake --lint` asks of one-liners in a file of rules.
+get_camera = lambda wildcards: DIVES[wildcards.dive].settings.get("camera")
+
+
+rule sfm:
+    input:
+        images=f"{RESULTS}/{{dive}}/{{object}}/images",
+    output:
+        model=directory(f"{RESULTS}/{{dive}}/{{object}}/sfm"),
+        cameras=f"{RESULTS}/{{dive}}/{{object}}/cameras.json",
+    log:
+        f"{RESULTS}/{{dive}}/{{object}}/logs/sfm.log",
+    benchmark:
+        f"{RESULTS}/{{dive}}/{{object}}/benchmarks/sfm.tsv"
+    conda:
+        "../envs/poseidon.yaml"
+    threads: 4
+    resources:
+        mem_mb=4000,
+    params:
+        conf=config["sfm"],
+        camera=get_camera,
+        crop=get_crop,
+    script:
+        "../scripts/sfm.py"
+
+
+rule dense:
+    input:
+        model=f"{RESULTS}/{{dive}}/{{object}}/sfm",
+        images=f"{RESULTS}/{{dive}}/{{object}}/images",
+    output:
+        cloud=f"{RESULTS}/{{dive}}/{{object}}/dense.ply",
+    log:
+        f"{RESULTS}/{{dive}}/{{object}}/logs/dense.log",
+    benchmark:
+        f"{RESULTS}/{{dive}}/{{object}}/benchmarks/dense.tsv"
+    conda:
+        "../envs/poseidon.yaml"
+    threads: 4
+    resources:
+        mem_mb=6000,
+    params:
+        conf=config["dense"],
+    script:
+        "../scripts/dense.py"
+
+
+rule segment_cloud:
+    input:
+        cloud=f"{RESULTS}/{{dive}}/{{object}}/dense.ply",
+        cameras=f"{RESULTS}/{{dive}}/{{object}}/cameras.json",
+        masks=f"{RESULTS}/{{dive}}/{{object}}/masks.json",
+        masks_dir=f"{RESULTS}/{{dive}}/{{object}}/masks",
+    output:
+        object=f"{RESULTS}/{{dive}}/{{object}}/cloud_object.ply",
+        floor=f"{RESULTS}/{{dive}}/{{object}}/cloud_floor.ply",
+        report=f"{RESULTS}/{{dive}}/{{object}}/cloud_segmentation.json",
+    log:
+        f"{RESULTS}/{{dive}}/{{object}}/logs/segment_cloud.log",
+    benchmark:
+        f"{RESULTS}/{{dive}}/{{object}}/benchmarks/segment_cloud.tsv"
+    conda:
+        "../envs/poseidon.yaml"
+    threads: 2
+    resources:
+        mem_mb=3000,
+    params:
+        conf=config["segment_cloud"],
+    script:
+        "../scripts/segment_cloud.py"
+
+
+OBJECT_PRODUCTS.append(f"{RESULTS}/{{dive}}/{{object}}/cameras.json")
+OBJECT_PRODUCTS.append(f"{RESULTS}/{{dive}}/{{object}}/dense.ply")

@@ -1,0 +1,292 @@
+# What a dive gives its scientist (paper section 5): QA pictures per object, the burial table,
+# regions and rates, maps, scores against labels, and the summary across dives.
+# Needs aggregate.smk (get_cad, get_cad_mesh) included before it.
+
+
+def get_labels(wildcards):
+    """The object's gt.json as a list (empty when it has no labels)."""
+    gt = get_object(wildcards).gt
+    return [str(gt)] if gt is not None else []
+
+
+def get_dive_objects(wildcards):
+    """Object ids of the dive that passed the input checks, in the order of the input lists."""
+    return sorted(DIVES[wildcards.dive].objects)
+
+
+def get_dive_labelled(wildcards):
+    """gt.json by object id, for the dive's labelled objects."""
+    objects = DIVES[wildcards.dive].objects
+    return {o: str(obj.gt) for o, obj in sorted(objects.items()) if obj.gt is not None}
+
+
+def _per_object(wildcards, name, objects=None):
+    objects = get_dive_objects(wildcards) if objects is None else objects
+    return [f"{RESULTS}/{wildcards.dive}/{o}/{name}" for o in objects]
+
+
+def get_dive_table_inputs(wildcards):
+    """Every object's stage files the table reads (uncertainty.json when enabled)."""
+    inputs = {
+        "report": f"{RESULTS}/{wildcards.dive}/input_report.json",
+        "burial": _per_object(wildcards, "burial.json"),
+        "masks": _per_object(wildcards, "masks.json"),
+        "hypotheses": _per_object(wildcards, "hypotheses.json"),
+        "cameras": _per_object(wildcards, "cameras.json"),
+        "gt": list(get_dive_labelled(wildcards).values()),
+        "uncertainty": [],
+    }
+    if config["uncertainty"]["enabled"]:
+        inputs["uncertainty"] = _per_object(wildcards, "uncertainty.json")
+    return inputs
+
+
+def get_dive_qa(wildcards):
+    return _per_object(wildcards, "qa/burial.png")
+
+
+def get_dive_metrics(wildcards):
+    return _per_object(wildcards, "metrics.json", list(get_dive_labelled(wildcards)))
+
+
+def get_region_conf(wildcards):
+    """The survey settings the table depends on (not the map's or the QA pictures')."""
+    return {k: v for k, v in config["survey"].items() if k not in ("map", "qa")}
+
+
+def get_map_conf(wildcards):
+    return {
+        **config["survey"]["map"],
+        "reference_rates_cm_yr": config["survey"]["reference_rates_cm_yr"],
+    }
+
+
+def get_dive_title(wildcards):
+    settings = DIVES[wildcards.dive].settings
+    return f"Dive {wildcards.dive}, surveyed {settings['date']}"
+
+
+def get_stage_confs(wildcards):
+    return {k: config[k] for k in ("scale", "refine_pose", "burial")}
+
+
+rule qa:
+    input:
+        images=f"{RESULTS}/{{dive}}/{{object}}/images",
+        masks=f"{RESULTS}/{{dive}}/{{object}}/masks.json",
+        hypotheses=f"{RESULTS}/{{dive}}/{{object}}/hypotheses.json",
+        scale=f"{RESULTS}/{{dive}}/{{object}}/scale.json",
+        scaled=f"{RESULTS}/{{dive}}/{{object}}/scaled",
+        pose=f"{RESULTS}/{{dive}}/{{object}}/pose.json",
+        burial=f"{RESULTS}/{{dive}}/{{object}}/burial.json",
+        mesh=get_cad_mesh,
+        gt=get_labels,
+    output:
+        frames=report(
+            f"{RESULTS}/{{dive}}/{{object}}/qa/frames.png",
+            caption="../report/qa_frames.rst",
+            category="QA pictures",
+            subcategory="{dive}",
+            labels={"object": "{object}", "picture": "frames"},
+        ),
+        burial=report(
+            f"{RESULTS}/{{dive}}/{{object}}/qa/burial.png",
+            caption="../report/qa_burial.rst",
+            category="QA pictures",
+            subcategory="{dive}",
+            labels={"object": "{object}", "picture": "burial"},
+        ),
+    log:
+        f"{RESULTS}/{{dive}}/{{object}}/logs/qa.log",
+    benchmark:
+        f"{RESULTS}/{{dive}}/{{object}}/benchmarks/qa.tsv"
+    conda:
+        "../envs/poseidon.yaml"
+    threads: 1
+    params:
+        conf=config["survey"]["qa"],
+        cad=get_cad,
+        crop=get_crop,
+    script:
+        "../scripts/qa.py"
+
+
+rule uncertainty:
+    input:
+        hypotheses=f"{RESULTS}/{{dive}}/{{object}}/hypotheses.json",
+        cameras=f"{RESULTS}/{{dive}}/{{object}}/cameras.json",
+        cloud_object=f"{RESULTS}/{{dive}}/{{object}}/cloud_object.ply",
+        cloud_floor=f"{RESULTS}/{{dive}}/{{object}}/cloud_floor.ply",
+        mesh=get_cad_mesh,
+    output:
+        uncertainty=f"{RESULTS}/{{dive}}/{{object}}/uncertainty.json",
+    log:
+        f"{RESULTS}/{{dive}}/{{object}}/logs/uncertainty.log",
+    benchmark:
+        f"{RESULTS}/{{dive}}/{{object}}/benchmarks/uncertainty.tsv"
+    conda:
+        "../envs/poseidon.yaml"
+    threads: 1
+    params:
+        conf=config["uncertainty"],
+        stages=get_stage_confs,
+        cad=get_cad,
+    script:
+        "../scripts/uncertainty.py"
+
+
+rule dive_table:
+    input:
+        unpack(get_dive_table_inputs),
+    output:
+        table=report(
+            f"{RESULTS}/{{dive}}/burial.csv",
+            caption="../report/burial_table.rst",
+            category="Burial",
+            subcategory="{dive}",
+            labels={"file": "burial.csv"},
+        ),
+        gpkg=f"{RESULTS}/{{dive}}/burial.gpkg",
+        regions=report(
+            f"{RESULTS}/{{dive}}/regions.csv",
+            caption="../report/regions.rst",
+            category="Burial",
+            subcategory="{dive}",
+            labels={"file": "regions.csv"},
+        ),
+    log:
+        f"{RESULTS}/{{dive}}/logs/dive_table.log",
+    benchmark:
+        f"{RESULTS}/{{dive}}/benchmarks/dive_table.tsv"
+    conda:
+        "../envs/poseidon.yaml"
+    threads: 1
+    params:
+        objects=get_dive_objects,
+        labelled=get_dive_labelled,
+        conf=get_region_conf,
+    script:
+        "../scripts/dive_table.py"
+
+
+rule maps:
+    input:
+        table=f"{RESULTS}/{{dive}}/burial.csv",
+        regions=f"{RESULTS}/{{dive}}/regions.csv",
+        qa=get_dive_qa,
+    output:
+        png=report(
+            f"{RESULTS}/{{dive}}/burial_map.png",
+            caption="../report/burial_map.rst",
+            category="Burial",
+            subcategory="{dive}",
+            labels={"file": "burial_map.png"},
+        ),
+        html=report(
+            f"{RESULTS}/{{dive}}/burial_map.html",
+            caption="../report/burial_map_html.rst",
+            category="Burial",
+            subcategory="{dive}",
+            labels={"file": "burial_map.html"},
+        ),
+    log:
+        f"{RESULTS}/{{dive}}/logs/maps.log",
+    benchmark:
+        f"{RESULTS}/{{dive}}/benchmarks/maps.tsv"
+    conda:
+        "../envs/poseidon.yaml"
+    threads: 1
+    params:
+        objects=get_dive_objects,
+        conf=get_map_conf,
+        title=get_dive_title,
+    script:
+        "../scripts/maps.py"
+
+
+rule results_table:
+    input:
+        metrics=get_dive_metrics,
+        table=f"{RESULTS}/{{dive}}/burial.csv",
+    output:
+        metrics=report(
+            f"{RESULTS}/{{dive}}/metrics.csv",
+            caption="../report/metrics.rst",
+            category="Scores against labels",
+            subcategory="{dive}",
+            labels={"file": "metrics.csv"},
+        ),
+        table2=report(
+            f"{RESULTS}/{{dive}}/table2.csv",
+            caption="../report/table2.rst",
+            category="Scores against labels",
+            subcategory="{dive}",
+            labels={"file": "table2.csv"},
+        ),
+        table2_md=f"{RESULTS}/{{dive}}/table2.md",
+        hist=report(
+            f"{RESULTS}/{{dive}}/burial_hist.png",
+            caption="../report/burial_hist.rst",
+            category="Scores against labels",
+            subcategory="{dive}",
+            labels={"file": "burial_hist.png"},
+        ),
+        hist2d=report(
+            f"{RESULTS}/{{dive}}/burial_hist2d.png",
+            caption="../report/burial_hist2d.rst",
+            category="Scores against labels",
+            subcategory="{dive}",
+            labels={"file": "burial_hist2d.png"},
+        ),
+    log:
+        f"{RESULTS}/{{dive}}/logs/results_table.log",
+    benchmark:
+        f"{RESULTS}/{{dive}}/benchmarks/results_table.tsv"
+    conda:
+        "../envs/poseidon.yaml"
+    threads: 1
+    params:
+        labelled=get_dive_labelled,
+        title=get_dive_title,
+    script:
+        "../scripts/results_table.py"
+
+
+rule summary:
+    input:
+        tables=dive_targets(f"{RESULTS}/{{dive}}/burial.csv"),
+    output:
+        summary=report(
+            f"{RESULTS}/summary.csv",
+            caption="../report/summary.rst",
+            category="Burial",
+            subcategory="all dives",
+            labels={"file": "summary.csv"},
+        ),
+    log:
+        f"{RESULTS}/logs/summary.log",
+    benchmark:
+        f"{RESULTS}/benchmarks/summary.tsv"
+    conda:
+        "../envs/poseidon.yaml"
+    threads: 1
+    script:
+        "../scripts/summary.py"
+
+
+OBJECT_PRODUCTS.extend(
+    f"{RESULTS}/{{dive}}/{{object}}/qa/{name}.png" for name in ("frames", "burial")
+)
+if config["uncertainty"]["enabled"]:
+    OBJECT_PRODUCTS.append(f"{RESULTS}/{{dive}}/{{object}}/uncertainty.json")
+DIVE_PRODUCTS.extend(
+    f"{RESULTS}/{{dive}}/{name}"
+    for name in ("burial.csv", "burial.gpkg", "regions.csv")
+    + ("burial_map.png", "burial_map.html")
+)
+LABELLED_DIVE_PRODUCTS.extend(
+    f"{RESULTS}/{{dive}}/{name}"
+    for name in ("metrics.csv", "table2.csv", "table2.md")
+    + ("burial_hist.png", "burial_hist2d.png")
+)
+SURVEY_PRODUCTS.append(f"{RESULTS}/summary.csv")

@@ -1,0 +1,14 @@
+"""Rule dense: dense point cloud of the sfm model (backend from the config)."""
+
+import os
+import sys
+
+from poseidon.cloud import read_ply
+from poseidon.dense import main
+
+sys.stderr = open(snakemake.log[0], "w", buffering=1)  # noqa: F821
+os.dup2(sys.stderr.fileno(), 2)  # COLMAP (C++) logs to file descriptor 2
+sm = snakemake  # noqa: F821
+conf = {**sm.params.conf, "num_threads": sm.threads}
+out = main(conf, sm.input.model, sm.input.images, sm.output.cloud)
+print(f"{out}: {len(read_ply(out))} points", file=sys.stderr)
