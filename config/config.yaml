@@ -337,4 +337,4 @@ sample_dive:
   width: 960
   height: 540
   # CAD models to draw from (null: all of the registry).
-  models: null
+  models: [barrel, depth_charge]

@@ -19,7 +19,15 @@ wildcard_constraints:
 def _load_dives():
     """Check every configured dive before any job runs; skipped objects are reported."""
     dives = {}
+    sample = Path(config["sample_dive"]["out"])
     for root in config["dives"]:
+        if not Path(root).exists() and Path(root) == sample:
+            print(
+                f"poseidon: the sample dive {root} is missing; make it with "
+                "`snakemake --cores 1 sample_dive`",
+                file=sys.stderr,
+            )
+            continue
         try:
             dive = load_dive(root, config["cad_registry"])
         except DiveError as exc:
