@@ -1,24 +1,6 @@
 # Multiview aggregation and burial (paper 3.9-3.10), and scoring against labels (section 4).
 
 
-def get_cad(wildcards):
-    """Where the object's CAD model is found (see poseidon.aggregate.cad_for)."""
-    obj = get_object(wildcards)
-    return {
-        "cad_model": obj.cad_model,
-        "cad_path": str(obj.cad_path),
-        "registry": config["cad_registry"],
-    }
-
-
-def get_cad_mesh(wildcards):
-    return str(get_object(wildcards).cad_path)
-
-
-def get_gt(wildcards):
-    return str(get_object(wildcards).gt)
-
-
 rule scale:
     input:
         hypotheses=f"{RESULTS}/{{dive}}/{{object}}/hypotheses.json",

@@ -136,3 +136,94 @@ DIVE_PRODUCTS = []
 LABELLED_DIVE_PRODUCTS = []
 # Products across all dives (plain paths).
 SURVEY_PRODUCTS = []
+
+
+# Input functions of aggregate.smk.
+
+
+def get_cad(wildcards):
+    """Where the object's CAD model is found (see poseidon.aggregate.cad_for)."""
+    obj = get_object(wildcards)
+    return {
+        "cad_model": obj.cad_model,
+        "cad_path": str(obj.cad_path),
+        "registry": config["cad_registry"],
+    }
+
+
+def get_cad_mesh(wildcards):
+    return str(get_object(wildcards).cad_path)
+
+
+def get_gt(wildcards):
+    return str(get_object(wildcards).gt)
+
+
+# Input functions of survey.smk.
+
+
+def get_labels(wildcards):
+    """The object's gt.json as a list (empty when it has no labels)."""
+    gt = get_object(wildcards).gt
+    return [str(gt)] if gt is not None else []
+
+
+def get_dive_objects(wildcards):
+    """Object ids of the dive that passed the input checks, in the order of the input lists."""
+    return sorted(DIVES[wildcards.dive].objects)
+
+
+def get_dive_labelled(wildcards):
+    """gt.json by object id, for the dive's labelled objects."""
+    objects = DIVES[wildcards.dive].objects
+    return {o: str(obj.gt) for o, obj in sorted(objects.items()) if obj.gt is not None}
+
+
+def _per_object(wildcards, name, objects=None):
+    objects = get_dive_objects(wildcards) if objects is None else objects
+    return [f"{RESULTS}/{wildcards.dive}/{o}/{name}" for o in objects]
+
+
+def get_dive_table_inputs(wildcards):
+    """Every object's stage files the table reads (uncertainty.json when enabled)."""
+    inputs = {
+        "report": f"{RESULTS}/{wildcards.dive}/input_report.json",
+        "burial": _per_object(wildcards, "burial.json"),
+        "masks": _per_object(wildcards, "masks.json"),
+        "hypotheses": _per_object(wildcards, "hypotheses.json"),
+        "cameras": _per_object(wildcards, "cameras.json"),
+        "gt": list(get_dive_labelled(wildcards).values()),
+        "uncertainty": [],
+    }
+    if config["uncertainty"]["enabled"]:
+        inputs["uncertainty"] = _per_object(wildcards, "uncertainty.json")
+    return inputs
+
+
+def get_dive_qa(wildcards):
+    return _per_object(wildcards, "qa/burial.png")
+
+
+def get_dive_metrics(wildcards):
+    return _per_object(wildcards, "metrics.json", list(get_dive_labelled(wildcards)))
+
+
+def get_region_conf(wildcards):
+    """The survey settings the table depends on (not the map's or the QA pictures')."""
+    return {k: v for k, v in config["survey"].items() if k not in ("map", "qa")}
+
+
+def get_map_conf(wildcards):
+    return {
+        **config["survey"]["map"],
+        "reference_rates_cm_yr": config["survey"]["reference_rates_cm_yr"],
+    }
+
+
+def get_dive_title(wildcards):
+    settings = DIVES[wildcards.dive].settings
+    return f"Dive {wildcards.dive}, surveyed {settings['date']}"
+
+
+def get_stage_confs(wildcards):
+    return {k: config[k] for k in ("scale", "refine_pose", "burial")}
