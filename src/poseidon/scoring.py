@@ -143,4 +143,3 @@ def run_evaluate(
         scorer.renderer.close()
     write_json(out_json, result)
     return result
-

@@ -191,7 +191,11 @@ class Geometric(Segmenter):
             return obj
         tree = cKDTree(obj)
         counts = np.array([len(x) for x in tree.query_ball_point(obj, c["density_radius"] * scale)])
-        return obj[counts >= c["min_density"] * np.median(counts)]
+        obj = obj[counts >= c["min_density"] * np.median(counts)]
+        if c.get("recluster", True) and len(obj):
+            labels = components(obj, c["link"] * scale)
+            obj = obj[labels == np.argmax(np.bincount(labels))]
+        return obj
 
     def segment(self, inputs: SegmentInputs) -> dict[str, FrameMask]:
         cameras = read_cameras(inputs.cameras)
