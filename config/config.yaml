@@ -220,6 +220,13 @@ coarse_pose:
   ransac_threshold_px: 10.0
   # Polish each pose on its RANSAC inliers (Levenberg-Marquardt).
   refine_lm: true
+  # Then each pose is fitted to the mask's outline (Gauss-Newton steps; 0: off), with robust
+  # weights of this scale in crop pixels; hypotheses are ranked by that fit.
+  contour_iterations: 8
+  contour_sigma_px: 3.0
+  # Outline facing down in the frame, within this angle in degrees, is left out of that
+  # fit: it is where the seafloor cuts a partly buried object (0: use the whole outline).
+  floor_side_deg: 60.0
   # Masks are eroded by this much (m at the object) first: real objects are fatter than
   # their CAD (encrustation, sediment, the mask's convex hull).
   mask_margin_m: 0.02

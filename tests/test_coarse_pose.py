@@ -169,3 +169,16 @@ def test_main_writes_hypotheses_and_lists_what_is_missing(barrel, tset, tmp_path
     (obj / "cameras.json").write_text(json.dumps({**cams, "status": "sfm: no model"}))
     out = cp.main({}, obj / "images", obj / "masks.json", obj / "cameras.json", tset)
     assert out["status"] == "sfm: no model" and out["frames"] == {}
+
+
+def test_outline_facing_the_floor_is_left_out():
+    mask = np.zeros((120, 120), bool)
+    mask[30:90, 20:100] = True
+    crop = cp.Crop(
+        np.zeros((120, 120, 3), np.uint8), mask, np.eye(3), np.eye(3), np.ones((120, 120), bool)
+    )
+    every = cp.query_outline(crop, 1.0)
+    kept = cp.query_outline(crop, 1.0, floor_side_deg=60.0)
+    assert (every[:, 1] == 89).sum() > 70  # the bottom edge is there...
+    assert (kept[:, 1] >= 85).sum() == 0  # ...and faces down: left out
+    assert (kept[:, 1] == 30).sum() > 70 and len(kept) > 0.6 * len(every)

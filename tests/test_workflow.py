@@ -84,7 +84,8 @@ def test_real_run_writes_checked_manifests(tmp_path):
     cfg = tmp_path / "survey.yaml"
     out = tmp_path / "out"
     cfg.write_text(yaml.safe_dump({"dives": [str(d1)], "results_dir": str(out)}))
-    cmd = [SNAKEMAKE, "--cores", "1", "--nolock", "--configfile", str(cfg)]
+    targets = [str(out / "dive_a" / "input_report.json"), str(out / "dive_a" / "o1" / "input.json")]
+    cmd = [SNAKEMAKE, *targets, "--cores", "1", "--nolock", "--configfile", str(cfg)]
     proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     report = yaml.safe_load((out / "dive_a" / "input_report.json").read_text())

@@ -148,7 +148,8 @@ class View:
     def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Pixel coordinates (N, 2) and depth z (N,) of world points (N, 3)."""
         R, c = self.T_cam2world[:3, :3], self.T_cam2world[:3, 3]
-        cam = (np.asarray(points, dtype=float) - c) @ R
+        # einsum, not @: BLAS threads on a 3-wide product crawl on a busy shared CPU.
+        cam = np.einsum("nj,jk->nk", np.asarray(points, dtype=float) - c, R)
         z = cam[:, 2]
         with np.errstate(divide="ignore", invalid="ignore"):
             uv = cam[:, :2] / z[:, None] * np.diag(self.K)[:2] + self.K[:2, 2]
@@ -230,7 +231,7 @@ def depth_points(
     v, u = np.nonzero(sel)
     z = depth[v, u].astype(float)
     cam = np.column_stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z])
-    return cam @ T_cam2world[:3, :3].T + T_cam2world[:3, 3]
+    return np.einsum("nj,kj->nk", cam, T_cam2world[:3, :3]) + T_cam2world[:3, 3]
 
 
 def surface_distance(points: np.ndarray, meshes) -> np.ndarray:

@@ -55,6 +55,9 @@ default_conf = {
     # scale of the robust weights in crop pixels; hypotheses are ranked by that fit.
     "contour_iterations": 8,
     "contour_sigma_px": 3.0,
+    # Outline that faces down in the frame, within this angle (degrees; 0: none), is left
+    # out of that fit: it is where the seafloor cuts a partly buried object.
+    "floor_side_deg": 60.0,
     # The mask is eroded by this much (meters at the object) before cropping.
     "mask_margin_m": 0.02,
     # Frames whose mask has fewer pixels are listed as missing.
@@ -187,18 +190,31 @@ def _exp_se3(xi: np.ndarray) -> np.ndarray:
     return T
 
 
-def query_outline(crop: Crop, step_px: float = 3.0) -> np.ndarray:
-    """(N, 2) points along the crop mask's outline, about ``step_px`` apart, leaving out the
-    stretches where the mask meets the frame's edge (there the outline is the image's)."""
-    contours, _ = cv2.findContours(
-        crop.mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE
-    )
+def query_outline(crop: Crop, step_px: float = 3.0, floor_side_deg: float = 0.0) -> np.ndarray:
+    """(N, 2) points along the crop mask's outline, about ``step_px`` apart.
+
+    Left out: stretches where the mask meets the frame's edge (there the outline is the
+    image's), and, with ``floor_side_deg`` > 0, where the outline faces down in the frame
+    (outward normal within that angle of the frame's down direction): on a seafloor that is
+    where the sediment cuts the object, so the model's outline need not pass there.
+    """
+    m = crop.mask.astype(np.uint8)
+    contours, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     if not contours:
         return np.zeros((0, 2))
     pts = np.concatenate([c.reshape(-1, 2) for c in contours])
     pts = pts[:: max(1, int(step_px))]
     inner = cv2.erode(crop.in_frame.astype(np.uint8), np.ones((7, 7), np.uint8)).astype(bool)
-    return pts[inner[pts[:, 1], pts[:, 0]]].astype(float)
+    keep = inner[pts[:, 1], pts[:, 0]]
+    if floor_side_deg > 0:
+        smooth = cv2.GaussianBlur(m.astype(np.float32), (0, 0), 3.0)
+        out = -np.stack(
+            [cv2.Sobel(smooth, cv2.CV_32F, 1, 0), cv2.Sobel(smooth, cv2.CV_32F, 0, 1)], -1
+        )[pts[:, 1], pts[:, 0]]
+        down = crop.R_cam2crop[:2, 1] / max(np.linalg.norm(crop.R_cam2crop[:2, 1]), 1e-9)
+        cos = out @ down / np.maximum(np.linalg.norm(out, axis=1), 1e-9)
+        keep &= cos < np.cos(np.radians(floor_side_deg))
+    return pts[keep].astype(float)
 
 
 class ContourRefiner:
@@ -359,7 +375,7 @@ def _estimate(image, mask, K, tset, extractor, conf, refiner) -> list[dict]:
     q_desc = tset.pca.transform(fmap[valid])
     q_px = patch_centres_px(tconf["crop_size"])[valid]
     ids, scores = tset.tfidf.query(q_desc, conf["n_hypotheses"])
-    targets = query_outline(crop) if refiner is not None else None
+    targets = None if refiner is None else query_outline(crop, 3.0, conf["floor_side_deg"])
     R_back = crop.R_cam2crop.T
     hyps = []
     for tid, score in zip(ids, scores, strict=True):

@@ -190,6 +190,9 @@ properties:
       ransac_iterations: {type: integer, minimum: 1}
       ransac_threshold_px: {type: number, exclusiveMinimum: 0}
       refine_lm: {type: boolean}
+      contour_iterations: {type: integer, minimum: 0}
+      contour_sigma_px: {type: number, exclusiveMinimum: 0}
+      floor_side_deg: {type: number, minimum: 0, maximum: 180}
       mask_margin_m: {type: number, minimum: 0}
       min_mask_px: {type: integer, minimum: 1}
     additionalProperties: false

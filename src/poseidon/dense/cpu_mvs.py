@@ -172,7 +172,8 @@ def pair_depth(
     q = cv2.perspectiveTransform(np.dstack([u, v]).reshape(-1, 1, 2), Ha).reshape(h, w, 2)
     sampled = cv2.remap(disp, q[..., 0], q[..., 1], cv2.INTER_NEAREST, borderValue=np.nan)
     # Rays of view a in the rectified frame: the rectified depth over the ray's z is view a's z.
-    rays = np.dstack([u, v, np.ones_like(u)]) @ (rect.rotation(rect.a) @ np.linalg.inv(rect.a.K)).T
+    M = rect.rotation(rect.a) @ np.linalg.inv(rect.a.K)
+    rays = np.einsum("hwj,kj->hwk", np.dstack([u, v, np.ones_like(u)]), M)
     sampled -= rect.cx["a"] - rect.cx["b"]
     with np.errstate(divide="ignore", invalid="ignore"):
         depth = rect.f * rect.baseline / sampled / rays[..., 2]
@@ -192,10 +193,13 @@ def merge_depths(depths: list[np.ndarray], tol: float) -> np.ndarray:
 
 
 def backproject(view: SparseView, depth: np.ndarray, ij: np.ndarray) -> np.ndarray:
-    """World points of pixels ``ij`` (N, 2: column, row) at their depth."""
+    """World points of pixels ``ij`` (N, 2: column, row) at their depth.
+
+    Products with 3x3 rotations use einsum: BLAS threads on them crawl on a busy shared CPU.
+    """
     z = depth[ij[:, 1], ij[:, 0]].astype(float)
     cam = np.column_stack([(ij - view.K[:2, 2]) / np.diag(view.K)[:2] * z[:, None], z])
-    return (cam - view.t) @ view.R
+    return np.einsum("nj,jk->nk", cam - view.t, view.R)
 
 
 def depth_normals(view: SparseView, depth: np.ndarray, step: int = 2) -> np.ndarray:
@@ -214,7 +218,7 @@ def depth_normals(view: SparseView, depth: np.ndarray, step: int = 2) -> np.ndar
     n /= np.maximum(np.linalg.norm(n, axis=2, keepdims=True), 1e-12)
     flip = np.sum(n * P, axis=2) > 0
     n[flip] *= -1.0
-    return n @ view.R
+    return np.einsum("hwj,jk->hwk", n, view.R)
 
 
 def fuse(
@@ -241,7 +245,7 @@ def fuse(
         hits = []
         for j in near[i]:
             vj = views[j]
-            cam = X @ vj.R.T + vj.t
+            cam = np.einsum("nj,kj->nk", X, vj.R) + vj.t
             z = cam[:, 2]
             with np.errstate(divide="ignore", invalid="ignore"):
                 uv = cam[:, :2] / z[:, None] * np.diag(vj.K)[:2] + vj.K[:2, 2]

@@ -119,11 +119,10 @@ class Geometric(Segmenter):
     default_conf = {
         "plane_threshold": 0.01,
         "floor_radius": 0.6,
-        "min_height": 0.02,
-        "floor_height": 0.005,
-        "footprint_margin": 0.01,
+        "min_height": 0.015,
         "density_radius": 0.01,
-        "min_density": 0.0,
+        "min_density": 0.25,
+        "extrude": None,
         "link": 0.02,
         "search_radius": 0.3,
         "min_points": 30,
@@ -160,9 +159,10 @@ class Geometric(Segmenter):
         best = int(np.argmax(counts))
         if counts[best] < c["min_points"]:
             raise ValueError("nothing standing above the floor near the centre of the view")
-        core = proud[labels == best]
-        obj = self._extend_down(points, height, core, n, scale)
-        obj = self._dense_part(obj, scale)
+        obj = self._dense_part(proud[labels == best], scale)
+        if c.get("extrude") is not None:
+            h = obj @ n + d
+            obj = np.concatenate([obj, obj - np.outer(h - c["extrude"] * scale, n)])
         self.info = {
             "scene_distance": scale,
             "view_centre": centre,
@@ -173,17 +173,6 @@ class Geometric(Segmenter):
         }
         return obj
 
-    def _extend_down(self, points, height, core, n, scale) -> np.ndarray:
-        """The core plus the points below it down to ``floor_height``: the object's base,
-        under its footprint (with a ``footprint_margin``), but not the sediment around it."""
-        c = self.conf
-        low = (height > c["floor_height"] * scale) & (height <= c["min_height"] * scale)
-        if not low.any():
-            return core
-        basis = np.linalg.svd(np.eye(3) - np.outer(n, n))[0][:, :2]
-        dist, _ = cKDTree(core @ basis).query(points[low] @ basis)
-        return np.concatenate([core, points[low][dist < c["footprint_margin"] * scale]])
-
     def _dense_part(self, obj, scale) -> np.ndarray:
         """Drop sparse points (MVS spray at the object's edges), which a hull would keep."""
         c = self.conf
@@ -191,11 +180,7 @@ class Geometric(Segmenter):
             return obj
         tree = cKDTree(obj)
         counts = np.array([len(x) for x in tree.query_ball_point(obj, c["density_radius"] * scale)])
-        obj = obj[counts >= c["min_density"] * np.median(counts)]
-        if c.get("recluster", True) and len(obj):
-            labels = components(obj, c["link"] * scale)
-            obj = obj[labels == np.argmax(np.bincount(labels))]
-        return obj
+        return obj[counts >= c["min_density"] * np.median(counts)]
 
     def segment(self, inputs: SegmentInputs) -> dict[str, FrameMask]:
         cameras = read_cameras(inputs.cameras)
