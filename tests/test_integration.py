@@ -1,0 +1,53 @@
+"""One short synthetic clip through the real Snakemake workflow, scored on its burial depth."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from conftest import REPO
+from poseidon.synth import generate_dive
+
+SNAKEMAKE = str(Path(sys.executable).with_name("snakemake"))
+
+
+@pytest.mark.slow
+def test_small_object_end_to_end_burial_error(tmp_path):
+    dive = generate_dive(
+        tmp_path / "dive",
+        seed=3,
+        n_objects=1,
+        difficulty="easy",
+        n_frames=14,
+        width=480,
+        height=270,
+        models=["barrel"],
+        name="itest",
+    )
+    out = tmp_path / "out"
+    cfg = {
+        "dives": [str(dive)],
+        "results_dir": str(out),
+        "templates": {"n_viewpoints": 24, "n_inplane": 8, "n_words": 64},
+        "evaluate": {"vsd": False},
+        "refine_pose": {"icp_samples": 1500, "icp_max_points": 5000},
+    }
+    cfg_path = tmp_path / "itest.yaml"
+    cfg_path.write_text(yaml.safe_dump(cfg))
+    cmd = [SNAKEMAKE, "--cores", "2", "--nolock", "--configfile", str(cfg_path)]
+    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=1500)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    obj = next(p for p in (out / "itest").iterdir() if (p / "burial.json").exists())
+    burial = json.loads((obj / "burial.json").read_text())
+    gt = json.loads((dive / obj.name / "gt.json").read_text())
+    assert burial["status"] == "ok"
+    assert abs(burial["burial_depth_m"] - gt["burial_depth_m"]) < 0.08
+    metrics = json.loads((obj / "metrics.json").read_text())
+    assert metrics["multiview"]["ar_mssd"] > 0.3
+    table = (out / "itest" / "burial.csv").read_text()
+    assert obj.name in table and ",ok," in table
