@@ -4,16 +4,19 @@ For each seed, a one-object synthetic dive is rendered; the dense cloud and came
 from the workflow's own sfm and dense stages (``--cloud workflow``, the real thing) or from the
 dive's ground truth (``--cloud gt``): depth maps of the true scene back-projected from every
 few frames, with depth noise and outliers, then moved by a random similarity transform so the
-backend has to find scale and orientation itself. Prints per-seed and mean Dice (over frames
-whose true mask is not empty; a frame without a predicted mask scores 0).
+backend has to find scale and orientation itself (``--cloud both``: each on the same dive).
+Prints per seed and mean the Dice over the frames whose true mask is not empty (a frame without
+a mask, e.g. one structure from motion lost, scores 0), and over the frames with a mask, the
+paper's figure for SAM ("of the images where the object was detected": 0.84).
 
-    .venv/bin/python benchmarks/eval_segment.py --difficulty normal --seeds 0-9 --cloud gt
+    .venv/bin/python benchmarks/eval_segment.py --difficulty normal --seeds 0-9 2>/dev/null
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import sys
 import tempfile
 from pathlib import Path
@@ -106,9 +109,11 @@ def workflow_reconstruction(obj_dir: Path, out_dir: Path):
 
 
 def score_object(obj_dir: Path, masks_dir: Path, report: Path) -> dict:
-    """Mean Dice over frames with a non-empty true mask, and the fraction of them masked."""
+    """Dice over frames with a non-empty true mask: ``dice`` counting a frame without a mask
+    as 0, ``dice_masked`` over the frames with one (the paper's figure, "of the images where
+    the object was detected"), and how many frames were masked."""
     rows = read_json(report)["frames"]
-    scores = []
+    scores, masked = [], []
     for gt_path in sorted((obj_dir / "gt_masks").iterdir()):
         truth = cv2.imread(str(gt_path), cv2.IMREAD_GRAYSCALE) > 0
         if not truth.any():
@@ -117,27 +122,51 @@ def score_object(obj_dir: Path, masks_dir: Path, report: Path) -> dict:
         pred = np.zeros_like(truth)
         if row.get("mask"):
             pred = cv2.imread(str(masks_dir / row["mask"]), cv2.IMREAD_GRAYSCALE) > 0
+            masked.append(dice(pred, truth))
         scores.append(dice(pred, truth))
-    masked = sum(1 for r in rows.values() if r["mask"])
-    return {"dice": float(np.mean(scores)), "frames": len(scores), "masked": masked}
+    return {
+        "dice": float(np.mean(scores)),
+        "dice_masked": float(np.mean(masked)) if masked else None,
+        "frames": len(scores),
+        "masked": len(masked),
+    }
 
 
-def evaluate_seed(seed: int, args, work: Path) -> dict:
+def evaluate_seed(seed: int, args, work: Path) -> list[dict]:
+    """One row per cloud (gt, workflow) of one synthetic dive."""
     dive = work / f"{args.difficulty}-{seed}"
     generate_dive(dive, seed, 1, args.difficulty, args.frames, args.width, args.height)
     spec = plan_dive(seed, 1, args.difficulty, args.frames, args.width, args.height)[0]
     obj_dir = dive / spec.object_id
-    rec = dive / "reconstruction"
-    rec.mkdir()
-    if args.cloud == "gt":
-        cameras, dense = gt_reconstruction(obj_dir, spec, rec, np.random.default_rng(seed))
-    else:
-        cameras, dense = workflow_reconstruction(obj_dir, rec)
     images = {p.stem: p for p in sorted((obj_dir / "frames").iterdir())}
-    inputs = SegmentInputs(images=images, cameras=cameras, dense=dense)
-    report = main({"backend": "geometric", "hull": True}, inputs, dive / "masks", dive / "m.json")
-    result = score_object(obj_dir, dive / "masks", report)
-    return {"seed": seed, "model": spec.model, **result}
+    rows = []
+    for cloud in ("gt", "workflow") if args.cloud == "both" else (args.cloud,):
+        row = {"seed": seed, "model": spec.model, "cloud": cloud}
+        rec = dive / cloud
+        rec.mkdir()
+        try:
+            if cloud == "gt":
+                rng = np.random.default_rng(seed)
+                cameras, dense = gt_reconstruction(obj_dir, spec, rec, rng)
+            else:
+                cameras, dense = workflow_reconstruction(obj_dir, rec)
+            inputs = SegmentInputs(images=images, cameras=cameras, dense=dense)
+            report = main({"backend": "geometric"}, inputs, rec / "masks", rec / "masks.json")
+            row.update(score_object(obj_dir, rec / "masks", report))
+        except (RuntimeError, ValueError) as exc:  # no reconstruction, or nothing found in it
+            row.update(dice=0.0, dice_masked=None, frames=len(images), masked=0, error=str(exc))
+        rows.append(row)
+    shutil.rmtree(dive)
+    return rows
+
+
+def summary(rows: list[dict]) -> str:
+    masked = [r["dice_masked"] for r in rows if r["dice_masked"] is not None]
+    failed = sum(1 for r in rows if "error" in r)
+    text = f"mean Dice {np.mean([r['dice'] for r in rows]):.3f} over {len(rows)} seeds"
+    if masked:
+        text += f"; over masked frames {np.mean(masked):.3f} ({len(masked)} seeds)"
+    return text + (f"; {failed} without a mask" if failed else "")
 
 
 def _seeds(text: str) -> list[int]:
@@ -151,7 +180,7 @@ def run(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--difficulty", choices=["easy", "normal", "hard"], default="normal")
     parser.add_argument("--seeds", default="0-9", help="e.g. 0-9 or 1,4,7")
-    parser.add_argument("--cloud", choices=["gt", "workflow"], default="gt")
+    parser.add_argument("--cloud", choices=["gt", "workflow", "both"], default="both")
     parser.add_argument("--frames", type=int, default=24)
     parser.add_argument("--width", type=int, default=480)
     parser.add_argument("--height", type=int, default=270)
@@ -160,17 +189,21 @@ def run(argv: list[str] | None = None) -> int:
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for seed in _seeds(args.seeds):
-            row = evaluate_seed(seed, args, Path(tmp))
-            rows.append(row)
-            print(
-                f"{args.difficulty} seed {seed}: {row['model']:12s} Dice {row['dice']:.3f} "
-                f"({row['masked']} masked, {row['frames']} frames with the object)",
-                flush=True,
-            )
-    mean = float(np.mean([r["dice"] for r in rows]))
-    print(f"{args.difficulty} ({args.cloud} cloud): mean Dice {mean:.3f} over {len(rows)} seeds")
+            for row in evaluate_seed(seed, args, Path(tmp)):
+                rows.append(row)
+                masked = row["dice_masked"]
+                print(
+                    f"{args.difficulty} seed {seed} {row['cloud']:8s} {row['model']:12s} "
+                    f"Dice {row['dice']:.3f} masked-frames Dice "
+                    f"{'-' if masked is None else f'{masked:.3f}'} "
+                    f"({row['masked']} of {row['frames']} frames masked) {row.get('error', '')}",
+                    flush=True,
+                )
+    for cloud in sorted({r["cloud"] for r in rows}):
+        picked = [r for r in rows if r["cloud"] == cloud]
+        print(f"{args.difficulty}, {cloud} cloud: {summary(picked)}")
     if args.json:
-        Path(args.json).write_text(json.dumps({"args": vars(args), "rows": rows, "mean": mean}))
+        Path(args.json).write_text(json.dumps({"args": vars(args), "rows": rows}, indent=1))
     return 0
 
 

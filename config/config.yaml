@@ -149,12 +149,18 @@ segment:
     plane_threshold: 0.01
     # The floor is fitted to points within this distance of where the cameras look.
     floor_radius: 0.6
-    # Points this far above the floor stand proud of it.
-    min_height: 0.02
+    # Points this far above the floor stand proud of it...
+    min_height: 0.015
+    # ...or this many times the floor's scatter, where the cloud is noisier (murky water).
+    noise_factor: 3.0
     # Proud points closer than this are one connected part.
     link: 0.02
     # The object is the part with most points within this distance of the view's centre.
     search_radius: 0.3
+    # Object points with fewer neighbours (within density_radius) than min_density times
+    # the median are dropped: stray points at the object's edges would widen its hull.
+    density_radius: 0.01
+    min_density: 0.25
 
 # --- templates and coarse_pose: monocular FoundPose hypotheses (paper 3.8) ---
 # Templates are made once per CAD model in results/templates/<model>/<key>/, shared by every
@@ -255,7 +261,7 @@ refine_pose:
   # Points sampled on the CAD surface for ICP.
   icp_samples: 4000
   # The object cloud is randomly thinned to at most this many points for ICP.
-  icp_max_points: 20000
+  icp_max_points: 5000
   # ICP is skipped when the object cloud has fewer points than this.
   min_cloud_points: 50
   # RANSAC inlier threshold of the rotation averaging (rad).

@@ -133,7 +133,10 @@ properties:
           plane_threshold: {type: number, exclusiveMinimum: 0}
           floor_radius: {type: number, exclusiveMinimum: 0}
           min_height: {type: number, exclusiveMinimum: 0}
+          noise_factor: {type: number, minimum: 0}
           link: {type: number, exclusiveMinimum: 0}
+          density_radius: {type: number, exclusiveMinimum: 0}
+          min_density: {type: number, minimum: 0}
           search_radius: {type: number, exclusiveMinimum: 0}
           min_points: {type: integer, minimum: 1}
           view_window: {type: number, exclusiveMinimum: 0, maximum: 1}

@@ -74,7 +74,8 @@ class SegmentInputs:
         dense: str | Path | None = None,
     ) -> SegmentInputs:
         """Inputs from the stage's files: the frames of ``images_dir``, the dive's mask files."""
-        images = {p.stem: p for p in sorted(Path(images_dir).iterdir()) if p.suffix in SUFFIXES}
+        folder = Path(images_dir)
+        images = {p.stem: p for p in sorted(folder.iterdir()) if p.suffix.lower() in SUFFIXES}
         if not images:
             raise ValueError(f"{images_dir}: no frames to segment")
         return cls(
@@ -99,6 +100,12 @@ class Segmenter(ABC):
     name: ClassVar[str]
     default_conf: ClassVar[dict] = {}
     requires: ClassVar[tuple[str, ...]] = ()
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        unknown = set(cls.requires) - set(INPUTS)
+        if unknown:
+            raise TypeError(f"{cls.__name__}.requires: {sorted(unknown)} not among {INPUTS}")
 
     def __init__(self, conf: dict | None = None):
         conf = dict(conf or {})

@@ -12,9 +12,12 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from PIL import Image
+from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
+from poseidon.cloud import read_ply
 from poseidon.io import read_json
 from poseidon.segment.base import FrameMask, Segmenter, SegmentInputs
 from poseidon.segment.hull import box_of, points_hull_mask
@@ -22,13 +25,10 @@ from poseidon.transforms import invert
 
 
 def read_cloud(path: Path) -> np.ndarray:
-    """(N, 3) points of a PLY point cloud."""
-    import open3d as o3d
-
-    cloud = o3d.io.read_point_cloud(str(path))
-    points = np.asarray(cloud.points, dtype=float)
+    """(N, 3) points of the dense cloud; ValueError where it is empty (dense failed)."""
+    points = read_ply(path).points.astype(float)
     if len(points) == 0:
-        raise ValueError(f"{path}: point cloud has no points")
+        raise ValueError(f"{path}: the dense cloud has no points (see the dense stage's log)")
     return points
 
 
@@ -105,26 +105,40 @@ def fit_plane(
 def components(points: np.ndarray, link: float) -> np.ndarray:
     """Connected-component label of each point, linking points closer than ``link``."""
     pairs = cKDTree(points).query_pairs(link, output_type="ndarray")
-    from scipy.sparse import coo_matrix
-
     n = len(points)
     graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
     return connected_components(graph, directed=False)[1]
 
 
+def robust_std(values: np.ndarray) -> float:
+    """Standard deviation from the median absolute deviation (0 for no values)."""
+    if len(values) == 0:
+        return 0.0
+    return float(1.4826 * np.median(np.abs(values - np.median(values))))
+
+
 class Geometric(Segmenter):
-    """Masks from the dense cloud: the part standing above the fitted floor, projected."""
+    """Masks from the dense cloud: the part standing above the fitted floor, projected.
+
+    Settings are fractions of the camera-to-scene distance. ``min_height`` is how far above
+    the floor a point stands proud, raised to ``noise_factor`` times the floor's own scatter
+    where the cloud is noisy (murky water); proud points closer than ``link`` are one part,
+    and the object is the part with most points within ``search_radius`` of the view's
+    centre. Its points with fewer than ``min_density`` times the median number of
+    neighbours (within ``density_radius``) are dropped: MVS sprays sparse points off the
+    object's edges, and a hull would keep every one.
+    """
 
     name = "geometric"
     default_conf = {
         "plane_threshold": 0.01,
         "floor_radius": 0.6,
         "min_height": 0.015,
-        "density_radius": 0.01,
-        "min_density": 0.25,
-        "extrude": None,
+        "noise_factor": 3.0,
         "link": 0.02,
         "search_radius": 0.3,
+        "density_radius": 0.01,
+        "min_density": 0.25,
         "min_points": 30,
         "view_window": 0.1,
         "ransac_iterations": 300,
@@ -134,7 +148,7 @@ class Geometric(Segmenter):
     requires = ("cameras", "dense")
 
     def object_points(self, points: np.ndarray, cams: list[dict]) -> np.ndarray:
-        """The points of the object (see module docstring); ValueError if none stands out."""
+        """The points of the object (see the class docstring); ValueError if none stands out."""
         c = self.conf
         rng = np.random.default_rng(c["seed"])
         if len(points) > c["max_points"]:
@@ -144,42 +158,41 @@ class Geometric(Segmenter):
         if near.sum() < 3:
             raise ValueError("too few dense points near the centre of the cameras' view")
         n, d, _ = fit_plane(points[near], c["plane_threshold"] * scale, c["ransac_iterations"], rng)
-        centres = np.array([invert(cam["T_world2cam"])[:3, 3] for cam in cams])
-        if np.median(centres @ n + d) < 0:
+        cam_centres = np.array([invert(cam["T_world2cam"])[:3, 3] for cam in cams])
+        if np.median(cam_centres @ n + d) < 0:
             n, d = -n, -d
         height = points @ n + d
-        proud = points[height > c["min_height"] * scale]
-        if len(proud) < c["min_points"]:
+        offset = points - centre
+        radial = np.linalg.norm(offset - np.outer(offset @ n, n), axis=1) / scale
+        ring = (radial > c["search_radius"]) & (radial < c["floor_radius"])
+        noise = robust_std(height[ring])
+        proud = height > max(c["min_height"] * scale, c["noise_factor"] * noise)
+        if proud.sum() < c["min_points"]:
             raise ValueError("nothing in the dense cloud stands above the fitted floor")
-        labels = components(proud, c["link"] * scale)
-        offset = proud - centre
-        radial = np.linalg.norm(offset - np.outer(offset @ n, n), axis=1)
-        close = radial < c["search_radius"] * scale
-        counts = np.bincount(labels[close], minlength=labels.max() + 1)
+        labels = components(points[proud], c["link"] * scale)
+        counts = np.bincount(labels[radial[proud] < c["search_radius"]], minlength=labels.max() + 1)
         best = int(np.argmax(counts))
         if counts[best] < c["min_points"]:
             raise ValueError("nothing standing above the floor near the centre of the view")
-        obj = self._dense_part(proud[labels == best], scale)
-        if c.get("extrude") is not None:
-            h = obj @ n + d
-            obj = np.concatenate([obj, obj - np.outer(h - c["extrude"] * scale, n)])
+        obj = self.dense_part(points[proud][labels == best], scale)
         self.info = {
             "scene_distance": scale,
             "view_centre": centre,
             "floor_normal": n,
             "floor_offset": d,
+            "floor_noise": noise / scale,
             "object_points": len(obj),
             "object_height": float((obj @ n + d).max() / scale),
         }
         return obj
 
-    def _dense_part(self, obj, scale) -> np.ndarray:
-        """Drop sparse points (MVS spray at the object's edges), which a hull would keep."""
+    def dense_part(self, obj: np.ndarray, scale: float) -> np.ndarray:
+        """``obj`` without its sparse points (see the class docstring)."""
         c = self.conf
         if c["min_density"] <= 0:
             return obj
         tree = cKDTree(obj)
-        counts = np.array([len(x) for x in tree.query_ball_point(obj, c["density_radius"] * scale)])
+        counts = tree.query_ball_point(obj, c["density_radius"] * scale, return_length=True)
         return obj[counts >= c["min_density"] * np.median(counts)]
 
     def segment(self, inputs: SegmentInputs) -> dict[str, FrameMask]:
@@ -191,9 +204,15 @@ class Geometric(Segmenter):
             if cam is None:
                 out[stem] = FrameMask(None, reason="no camera: structure from motion lost it")
                 continue
+            h, w = cam["height"], cam["width"]
+            with Image.open(inputs.images[stem]) as image:
+                if image.size != (w, h):
+                    raise ValueError(
+                        f"{inputs.images[stem]}: frame is {image.size[0]}x{image.size[1]}, "
+                        f"its camera in {inputs.cameras} is {w}x{h}"
+                    )
             uv, z = project(obj, cam)
             front = z > 0
-            h, w = cam["height"], cam["width"]
             inside = front & (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
             mask = points_hull_mask(uv[front], (h, w)) if inside.any() else None
             if mask is None or not mask.any():
