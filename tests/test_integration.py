@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import subprocess
 import sys
 from pathlib import Path
 
+import cv2
+import numpy as np
 import pytest
 import yaml
 
@@ -51,3 +54,32 @@ def test_small_object_end_to_end_burial_error(tmp_path):
     assert metrics["multiview"]["ar_mssd"] > 0.3
     table = (out / "itest" / "burial.csv").read_text()
     assert obj.name in table and ",ok," in table
+
+
+@pytest.mark.slow
+def test_object_whose_clip_cannot_be_reconstructed_keeps_its_row(tmp_path):
+    dive = generate_dive(
+        tmp_path / "dive", seed=5, n_objects=1, difficulty="easy", n_frames=6, width=320,
+        height=180, models=["barrel"], name="broken",
+    )  # fmt: skip
+    obj = next(p for p in dive.iterdir() if (p / "frames").is_dir())
+    rng = np.random.default_rng(0)
+    for frame in (obj / "frames").iterdir():
+        cv2.imwrite(str(frame), rng.integers(0, 256, (180, 320, 3), np.uint8))
+    out = tmp_path / "out"
+    cfg = {
+        "dives": [str(dive)],
+        "results_dir": str(out),
+        "templates": {"n_viewpoints": 12, "n_inplane": 4, "n_words": 16},
+        "evaluate": {"vsd": False},
+    }
+    cfg_path = tmp_path / "broken.yaml"
+    cfg_path.write_text(yaml.safe_dump(cfg))
+    cmd = [SNAKEMAKE, "--cores", "2", "--nolock", "--configfile", str(cfg_path)]
+    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    burial = json.loads((out / "broken" / obj.name / "burial.json").read_text())
+    assert burial["status"].startswith("sfm: ") and "no image pair" in burial["status"]
+    with open(out / "broken" / "burial.csv", newline="") as fh:
+        rows = {row["object_id"]: row for row in csv.DictReader(fh)}
+    assert rows[obj.name]["status"] == burial["status"] and rows[obj.name]["burial_depth_m"] == ""

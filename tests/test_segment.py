@@ -215,8 +215,10 @@ def test_provided_masks_are_cropped_checked_and_missing_listed(tmp_path):
     assert report["missing"] == ["000002", "000003"]
     assert "empty" in report["frames"]["000002"]["reason"]
     cv2.imwrite(str(raw / "000001.png"), np.zeros((11, 11), np.uint8))
-    with pytest.raises(ValueError, match=r"000001.png: mask is 11x11"):
-        main({"backend": "provided"}, inputs, tmp_path / "m2", tmp_path / "m2.json")
+    # A broken mask fails this object only: masks.json says which file and why.
+    bad = read_json(main({"backend": "provided"}, inputs, tmp_path / "m2", tmp_path / "m2.json"))
+    assert bad["status"].startswith("segment: ") and "000001.png: mask is 11x11" in bad["status"]
+    assert bad["missing"] == ["000001", "000002", "000003"] and bad["n_masks"] == 0
 
 
 def tiny_scene(tmp_path: Path, similarity: np.ndarray, n_frames: int = 8):

@@ -9,8 +9,9 @@ import numpy as np
 import pycolmap
 import pytest
 
-from poseidon import sfm
+from poseidon import cloud, dense, segment, sfm
 from poseidon.align import align_cameras, alignment_rms, sim3_matrix, umeyama
+from poseidon.cloud import read_ply
 from poseidon.io import read_json
 from poseidon.preprocess import preprocess_images
 from poseidon.synth import generate_dive
@@ -128,14 +129,33 @@ def test_matching_mode_and_camera_checks():
         sfm.known_camera({"model": "OPENCV", "params": [1, 2, 3, 4]})
 
 
-def test_clip_without_overlap_raises(tmp_path):
+def test_clip_without_overlap_fails_the_object_and_later_stages_pass_it_on(tmp_path):
     images = tmp_path / "images"
     images.mkdir()
     rng = np.random.default_rng(1)
     for k in range(3):
         cv2.imwrite(str(images / f"{k:06d}.png"), rng.integers(0, 256, (120, 160, 3), np.uint8))
-    with pytest.raises(sfm.SfmError, match="registered no image pair"):
-        sfm.main({"num_threads": 1}, images, tmp_path / "sfm", tmp_path / "cameras.json")
+    sfm.main({"num_threads": 1}, images, tmp_path / "sfm", tmp_path / "cameras.json")
+    cams = read_json(tmp_path / "cameras.json")
+    assert cams["status"].startswith("sfm: ") and "registered no image pair" in cams["status"]
+    assert cams["frames"] == {} and cams["failed"] == ["000000", "000001", "000002"]
+    cloud_path = dense.main({"backend": "cpu"}, tmp_path / "sfm", images, tmp_path / "dense.ply")
+    assert len(read_ply(cloud_path)) == 0
+    report = segment.main(
+        {"backend": "geometric"},
+        segment.SegmentInputs.from_files(
+            images, cameras=tmp_path / "cameras.json", dense=cloud_path
+        ),
+        tmp_path / "masks",
+        tmp_path / "masks.json",
+    )
+    masks = read_json(report)
+    assert masks["status"] == cams["status"] and masks["n_masks"] == 0
+    split = cloud.main(
+        {}, cloud_path, tmp_path / "cameras.json", report, tmp_path / "masks",
+        tmp_path / "obj.ply", tmp_path / "floor.ply", tmp_path / "seg.json",
+    )  # fmt: skip
+    assert read_json(split)["status"] == cams["status"]
 
 
 def test_umeyama_recovers_a_similarity_and_cameras_fix_its_rotation():

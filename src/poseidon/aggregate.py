@@ -10,10 +10,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import open3d as o3d
 import trimesh
 
 from poseidon.cad import CadModel, load_registry, model_from_mesh
+from poseidon.cloud import read_ply, write_ply
 from poseidon.icp import trimmed_icp
 from poseidon.io import read_json, write_json
 from poseidon.rotation_avg import ransac_rotation
@@ -26,7 +26,7 @@ REFINE_CONF = {
     "icp_t_std": 2.0,
     "icp_rounds": 10,
     "icp_samples": 4000,
-    "icp_max_points": 20000,
+    "icp_max_points": 5000,
     "min_cloud_points": 50,
     "rotation_threshold_rad": 0.2,
     "seed": 0,
@@ -43,15 +43,14 @@ def cad_for(ref: dict) -> CadModel:
 
 
 def read_points(path: str | Path) -> np.ndarray:
-    """Points (N, 3) of a PLY point cloud; empty for an empty cloud."""
-    return np.asarray(o3d.io.read_point_cloud(str(path)).points)
+    """Points (N, 3) of a PLY point cloud, as floats; empty for an empty cloud."""
+    return read_ply(path).points.astype(float)
 
 
 def _scale_cloud(src: Path, dst: Path, s: float) -> None:
-    pc = o3d.io.read_point_cloud(str(src))
-    pc.points = o3d.utility.Vector3dVector(np.asarray(pc.points) * s)
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    o3d.io.write_point_cloud(str(dst), pc)
+    pc = read_ply(src)
+    pc.points = pc.points * np.float32(s)
+    write_ply(dst, pc, [f"scaled by {s:.9g} to meters"])
 
 
 def upstream_status(*docs: dict) -> str:

@@ -310,15 +310,31 @@ def main(
     floor_ply: Path,
     report_json: Path,
 ) -> Path:
-    """Split ``dense_ply`` into object and floor clouds by the masks; returns ``report_json``."""
+    """Split ``dense_ply`` into object and floor clouds by the masks; returns ``report_json``.
+
+    With no mask of a registered frame (or an upstream failure) the object cloud is empty,
+    every point is floor, and the report's ``status`` says why.
+    """
     conf = {**default_conf, **(conf or {})}
     cloud = read_ply(dense_ply)
     views = load_views(cameras_json)
     masks = load_masks(masks_json, masks_dir, views)
-    if not masks:
-        raise ValueError(f"{masks_json}: no mask of a registered frame to segment the cloud with")
-    obj, counts = segment_cloud(cloud.points, views, masks, conf)
+    status = next(
+        (
+            d["status"]
+            for d in map(read_json, (cameras_json, masks_json))
+            if d.get("status", "ok") != "ok"
+        ),
+        "ok",
+    )
+    if status == "ok" and not masks:
+        status = f"segment_cloud: {masks_json} has no mask of a registered frame"
+    if status == "ok":
+        obj, counts = segment_cloud(cloud.points, views, masks, conf)
+    else:
+        obj, counts = np.zeros(len(cloud), bool), {"n_points": len(cloud), "n_object": 0}
     write_ply(object_ply, cloud.subset(obj), ["segment_cloud: object"])
     write_ply(floor_ply, cloud.subset(~obj), ["segment_cloud: floor"])
     params = {k: conf[k] for k in default_conf if k != "num_threads"}
-    return write_json(report_json, {**counts, "params": params})
+    report = {"stage": "segment_cloud", "status": status, **counts, "params": params}
+    return write_json(report_json, report)

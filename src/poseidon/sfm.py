@@ -15,6 +15,7 @@ centre: principal points are shifted by half a pixel on the way in and out (``to
 from __future__ import annotations
 
 import shutil
+import sys
 import tempfile
 from pathlib import Path
 
@@ -234,6 +235,8 @@ def cameras_report(rec: pycolmap.Reconstruction, names: list[str]) -> dict:
     errors = reprojection_errors(rec)
     return {
         "units": "unscaled",
+        "stage": "sfm",
+        "status": "ok",
         "frames": frames,
         "failed": [Path(n).stem for n in names if Path(n).stem not in frames],
         "reprojection_error_px": float(np.median(errors)) if len(errors) else None,
@@ -251,15 +254,44 @@ def main(
 ) -> Path:
     """Reconstruct the frames of ``image_dir`` into ``output_dir`` (COLMAP model and
     database.db) and write ``cameras_json``; ``camera``/``crop`` are dive.yaml's. Returns
-    ``output_dir``. COLMAP logs to stderr (file descriptor 2)."""
+    ``output_dir``. COLMAP logs to stderr (file descriptor 2). A clip COLMAP cannot
+    reconstruct gets a cameras.json with no frames and a ``status`` saying why, which the
+    object's later stages pass on: one such object never stops the dive."""
     conf = {**default_conf, **(conf or {})}
     image_dir, output_dir = Path(image_dir), Path(output_dir)
-    names = list_images(image_dir)
     known = known_camera(camera, crop)
-    mode = matching_mode(conf, len(names))
     if output_dir.exists():
         shutil.rmtree(output_dir)
     output_dir.mkdir(parents=True)
+    names = sorted(p.name for p in image_dir.iterdir()) if image_dir.is_dir() else []
+    try:
+        names = list_images(image_dir)
+        report = reconstruct(conf, image_dir, output_dir, names, known)
+    except SfmError as exc:
+        print(f"sfm failed: {exc}", file=sys.stderr)
+        report = failed_report(names, f"sfm: {exc}")
+    write_json(cameras_json, report)
+    return output_dir
+
+
+def failed_report(names: list[str], status: str) -> dict:
+    """cameras.json of a clip that could not be reconstructed: no frames, every one failed."""
+    return {
+        "units": "unscaled",
+        "stage": "sfm",
+        "status": status,
+        "frames": {},
+        "failed": [Path(n).stem for n in names],
+        "reprojection_error_px": None,
+        "n_points3D": 0,
+    }
+
+
+def reconstruct(
+    conf: dict, image_dir: Path, output_dir: Path, names: list[str], known: tuple | None
+) -> dict:
+    """SIFT, matching and incremental mapping into ``output_dir``; the cameras.json content."""
+    mode = matching_mode(conf, len(names))
     database = output_dir / "database.db"
     pycolmap.set_random_seed(conf["seed"])
     reader = _reader_options(conf, known)
@@ -278,6 +310,4 @@ def main(
     if conf["refine_principal_point"] and enough and known is None:
         refine_principal_point(rec, conf["num_threads"])
     rec.write(output_dir)
-    report = cameras_report(rec, names)
-    write_json(cameras_json, report)
-    return output_dir
+    return cameras_report(rec, names)

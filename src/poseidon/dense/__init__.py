@@ -7,10 +7,13 @@ SGM backend.
 
 from __future__ import annotations
 
+import sys
 import tempfile
 from pathlib import Path
 
-from poseidon.cloud import write_ply
+import numpy as np
+
+from poseidon.cloud import PointCloud, write_ply
 from poseidon.dense.base import DenseBackend
 from poseidon.dense.cpu_mvs import CpuMvs
 from poseidon.dense.patchmatch import PatchMatch
@@ -45,12 +48,22 @@ def load_backend(conf: dict | None = None) -> DenseBackend:
 
 
 def main(conf: dict, sfm_dir: Path, image_dir: Path, output: Path) -> Path:
-    """Write the dense cloud of the sfm model (COLMAP frame) to ``output`` (PLY)."""
+    """Write the dense cloud of the sfm model (COLMAP frame) to ``output`` (PLY).
+
+    Where the model cannot be densified (sfm failed, fewer than two views) the cloud is
+    empty, with the reason in a PLY comment and on stderr; the object's later stages then
+    report it failed instead of stopping the dive.
+    """
     backend = load_backend(conf)
     output = Path(output)
     output.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=output.parent, prefix=".dense-") as work:
-        cloud = backend.reconstruct(Path(sfm_dir), Path(image_dir), Path(work))
+    try:
+        with tempfile.TemporaryDirectory(dir=output.parent, prefix=".dense-") as work:
+            cloud = backend.reconstruct(Path(sfm_dir), Path(image_dir), Path(work))
+    except (ValueError, RuntimeError) as exc:  # no sfm model, too few views, bad images
+        print(f"dense failed: {exc}", file=sys.stderr)
+        empty = PointCloud(np.zeros((0, 3), np.float32))
+        return write_ply(output, empty, [f"backend {backend.name}", f"status dense: {exc}"])
     return write_ply(output, cloud, [f"backend {backend.name}", "frame colmap (unscaled)"])
 
 

@@ -20,7 +20,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from poseidon.io import write_json
+from poseidon.io import read_json, write_json
 from poseidon.segment.base import INPUTS, FrameMask, Segmenter, SegmentInputs, deep_merge
 from poseidon.segment.hull import box_of, convex_hull
 
@@ -91,18 +91,35 @@ def _write_mask(path: Path, mask: np.ndarray) -> None:
         raise OSError(f"{path}: cannot write mask")
 
 
+def upstream_status(inputs: SegmentInputs) -> str:
+    """``"ok"``, or the failure recorded in the cameras.json the backend reads."""
+    if inputs.cameras is None:
+        return "ok"
+    return read_json(inputs.cameras).get("status", "ok")
+
+
 def main(conf: Mapping, inputs: SegmentInputs, masks_dir: Path, report: Path) -> Path:
     """Segment every frame of ``inputs`` as ``conf`` (see :func:`object_conf`) says.
 
     Writes ``masks_dir/<stem>.png`` for each frame with a mask and ``report`` (masks.json):
     per frame the backend, box, score, area and mask file, or why there is none; the stems
-    without a mask under ``missing``. Returns ``report``.
+    without a mask under ``missing``. Returns ``report``. When the backend finds nothing
+    (or its cameras.json records a failed sfm) every frame is listed without a mask and
+    ``status`` says why, so the object's later stages report it instead of stopping the dive.
     """
     name = conf["backend"]
     segmenter = load_segmenter(name, conf.get(name))
     segmenter.check(inputs)
     start = time.perf_counter()
-    results = segmenter.segment(inputs)
+    status = upstream_status(inputs)
+    if status == "ok":
+        try:
+            results = segmenter.segment(inputs)
+        except (ValueError, RuntimeError) as exc:  # e.g. nothing stands above the floor
+            status = f"segment: {exc}"
+    if status != "ok":
+        print(f"segment failed: {status}", file=sys.stderr)
+        results = {stem: FrameMask(None, reason=status) for stem in inputs.images}
     seconds = time.perf_counter() - start
     absent = sorted(set(inputs.images) - set(results))
     if absent:
@@ -135,6 +152,8 @@ def main(conf: Mapping, inputs: SegmentInputs, masks_dir: Path, report: Path) ->
         report,
         {
             "units": "px",
+            "stage": "segment",
+            "status": status,
             "backend": name,
             "hull": bool(conf.get("hull", True)),
             "conf": segmenter.conf,
