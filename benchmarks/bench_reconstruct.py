@@ -68,6 +68,9 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--work", type=Path, default=None)
     parser.add_argument("--json", type=Path, default=None)
+    parser.add_argument(
+        "--sfm-only", action="store_true", help="only the sfm scaling (bench_workflow.py times all)"
+    )
     args = parser.parse_args()
     root = args.work or Path(tempfile.mkdtemp(prefix="bench_reconstruct-"))
     dive = generate_dive(root / "dive", args.seed, n_objects=1, n_frames=80)
@@ -81,7 +84,7 @@ def main() -> None:
         seconds, mib = measure("sfm", conf=conf, images=images, out=out)
         rows.append({"stage": "sfm", "frames": n, "seconds": seconds, "peak_mib": mib})
         print(f"sfm {n} frames: {seconds:.1f} s, {mib:.0f} MiB", flush=True)
-        if n != 40:
+        if n != 40 or args.sfm_only:
             continue
         seconds, mib = measure("dense", conf=conf, images=images, out=out)
         rows.append({"stage": "dense", "frames": n, "seconds": seconds, "peak_mib": mib})

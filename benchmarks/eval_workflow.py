@@ -1,0 +1,218 @@
+"""The whole workflow on synthetic dives, every stage scored against the exact ground truth.
+
+Generates one dive per seed, runs the real Snakemake workflow on all of them at once (the
+offline backends of config/config.yaml), then scores every object:
+
+- reconstruction (issue 4): frames registered, camera RMS after a similarity fit, focal
+  error, reprojection error, dense density / accuracy / coverage, object cloud precision
+  and recall (the scoring of eval_reconstruct.py, here on the geometric masks);
+- segmentation (issue 5): mean Dice of the masks against the true visible masks;
+- aggregation (issue 7): burial depth and ratio errors and AR_MSSD of the final poses, with
+  ICP (the workflow's files) and without it (refine_pose, burial and evaluate rerun here with
+  ``icp: false`` on the same upstream files).
+
+    .venv/bin/python benchmarks/eval_workflow.py --difficulty normal --seeds 0-9 --work /tmp/ev
+    .venv/bin/python benchmarks/eval_workflow.py --work /tmp/ev --score-only  # rescore
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+from eval_reconstruct import score as score_reconstruction  # noqa: E402
+from eval_reconstruct import seeds as parse_seeds  # noqa: E402
+from eval_segment import score_object as score_masks  # noqa: E402
+
+from poseidon.aggregate import cad_for, run_refine  # noqa: E402
+from poseidon.burial import run_burial  # noqa: E402
+from poseidon.cad import load_registry  # noqa: E402
+from poseidon.io import read_json, write_json  # noqa: E402
+from poseidon.scoring import run_evaluate  # noqa: E402
+from poseidon.synth import build_scene, generate_dive, plan_dive  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+SNAKEMAKE = str(Path(sys.executable).with_name("snakemake"))
+
+
+def workflow_config(args, dives: list[Path]) -> dict:
+    """Config overrides of the run: these dives, this results folder, no VSD (not scored)."""
+    return {
+        "dives": [str(d) for d in dives],
+        "results_dir": str(args.work / "results"),
+        "evaluate": {"vsd": False},
+    }
+
+
+def generate(args) -> list[Path]:
+    dives = []
+    for seed in parse_seeds(args.seeds):
+        name = f"eval-{args.difficulty}-s{seed}"
+        out = args.work / "dives" / name
+        if not (out / "dive.yaml").exists():
+            generate_dive(
+                out, seed, args.objects, args.difficulty, args.frames, args.width, args.height,
+                name=name,
+            )  # fmt: skip
+        dives.append(out)
+    return dives
+
+
+def run_workflow(args, dives: list[Path]) -> float:
+    cfg = args.work / "config.yaml"
+    cfg.write_text(yaml.safe_dump(workflow_config(args, dives)))
+    cmd = [SNAKEMAKE, "--cores", str(args.cores), "--nolock", "--configfile", str(cfg)]
+    cmd += ["--rerun-triggers", "mtime", "--quiet", "rules"]
+    t = time.perf_counter()
+    with open(args.work / "snakemake.log", "w") as log:
+        subprocess.run(cmd, cwd=REPO, stdout=log, stderr=subprocess.STDOUT, check=False)
+    return time.perf_counter() - t
+
+
+def without_icp(res: Path, dive_obj: Path, cad, conf: dict) -> dict:
+    """refine_pose, burial and evaluate again with ICP off, into ``res/no_icp``."""
+    out = res / "no_icp"
+    out.mkdir(exist_ok=True)
+    run_refine(
+        res / "hypotheses.json", res / "scale.json", res / "scaled", cad, out / "pose.json",
+        {**conf["refine_pose"], "icp": False},
+    )  # fmt: skip
+    run_burial(
+        out / "pose.json", res / "scaled", res / "cameras.json", res / "scale.json", cad,
+        out / "burial.json", conf["burial"],
+    )  # fmt: skip
+    return run_evaluate(
+        dive_obj / "gt.json", out / "pose.json", out / "burial.json", res / "hypotheses.json",
+        res / "cameras.json", cad, out / "metrics.json", {"vsd": False},
+    )  # fmt: skip
+
+
+def burial_figures(metrics: dict, prefix: str = "") -> dict:
+    b = metrics.get("burial") or {}
+    err, ratio = b.get("depth_error_m"), b.get("ratio_error")
+    return {
+        f"{prefix}depth_err_m": None if err is None else abs(err),
+        f"{prefix}ratio_err": None if ratio is None else abs(ratio),
+        f"{prefix}ar_mssd": metrics["multiview"]["ar_mssd"],
+    }
+
+
+def score_object(args, dive: Path, spec, registry, conf) -> dict:
+    res = args.work / "results" / dive.name / spec.object_id
+    dive_obj = dive / spec.object_id
+    row = {"dive": dive.name, "object": spec.object_id, "model": spec.model}
+    burial = read_json(res / "burial.json") if (res / "burial.json").exists() else {}
+    row["status"] = burial.get("status", "no burial.json")
+    if (res / "masks.json").exists():
+        row["dice"] = score_masks(dive_obj, res / "masks", res / "masks.json")["dice"]
+    if (res / "cloud_object.ply").exists():
+        scene = build_scene(spec, registry[spec.model])
+        n_images = len(list((res / "images").iterdir()))
+        rec = score_reconstruction(res, dive_obj, scene, n_images)
+        row.update({k: v for k, v in rec.items() if k != "model"})
+    if (res / "metrics.json").exists():
+        metrics = read_json(res / "metrics.json")
+        row.update(burial_figures(metrics))
+        row["mono_ar_mssd"] = metrics["monocular"]["top1"]["ar_mssd"]
+        if row["status"] == "ok":
+            cad = cad_for({"cad_model": spec.model, "cad_path": ""})
+            row.update(burial_figures(without_icp(res, dive_obj, cad, conf), "noicp_"))
+    return row
+
+
+def mean(rows: list[dict], key: str, fail_value: float | None = None) -> str:
+    vals = [r.get(key) for r in rows]
+    if fail_value is not None:
+        vals = [fail_value if v is None else v for v in vals]
+    vals = [v for v in vals if v is not None]
+    return f"{np.mean(vals):.4f} (n={len(vals)})" if vals else "-"
+
+
+def report(rows: list[dict]) -> dict:
+    n = len(rows)
+    ok = [r for r in rows if r["status"] == "ok"]
+
+    def count(key, test):
+        return f"{sum(1 for r in rows if r.get(key) is not None and test(r[key]))}/{n}"
+
+    return {
+        "objects": n,
+        "status_ok": f"{len(ok)}/{n}",
+        "registered_90": count("registered", lambda v: v >= 0.9),
+        "cam_rms_below_1pct": count("cam_rms", lambda v: v < 0.01),
+        "focal_within_2pct": count("focal_err", lambda v: v < 0.02),
+        "reproj_below_1px": count("reproj_px", lambda v: v < 1.0),
+        "dense_ratio_20": count("dense_ratio", lambda v: v >= 20),
+        "dense_med_below_1pct": count("dense_med", lambda v: v < 0.01),
+        "coverage_70": count("coverage", lambda v: v >= 0.7),
+        "precision_90": count("precision", lambda v: v >= 0.9),
+        "recall_80": count("recall", lambda v: v >= 0.8),
+        "mean_precision": mean(rows, "precision"),
+        "mean_recall": mean(rows, "recall"),
+        "mean_dice": mean(rows, "dice", 0.0),
+        "mean_depth_err_m": mean(ok, "depth_err_m"),
+        "mean_ratio_err": mean(ok, "ratio_err"),
+        "mean_ar_mssd_final": mean(rows, "ar_mssd", 0.0),
+        "mean_ar_mssd_monocular": mean(rows, "mono_ar_mssd", 0.0),
+        "noicp_mean_depth_err_m": mean(ok, "noicp_depth_err_m"),
+        "noicp_mean_ratio_err": mean(ok, "noicp_ratio_err"),
+        "noicp_mean_ar_mssd_final": mean(ok, "noicp_ar_mssd"),
+    }
+
+
+COLUMNS = [
+    "dive", "object", "model", "status", "registered", "cam_rms", "focal_err", "reproj_px",
+    "dense_ratio", "dense_med", "coverage", "precision", "recall", "dice", "depth_err_m",
+    "noicp_depth_err_m", "ratio_err", "ar_mssd", "noicp_ar_mssd", "mono_ar_mssd",
+]  # fmt: skip
+
+
+def fmt(v) -> str:
+    if isinstance(v, float):
+        return f"{v:.3f}"
+    return "-" if v is None else str(v)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", default="0-9")
+    parser.add_argument("--difficulty", default="normal")
+    parser.add_argument("--objects", type=int, default=2, help="objects per dive")
+    parser.add_argument("--frames", type=int, default=30)
+    parser.add_argument("--width", type=int, default=960)
+    parser.add_argument("--height", type=int, default=540)
+    parser.add_argument("--cores", type=int, default=2)
+    parser.add_argument("--work", type=Path, required=True)
+    parser.add_argument("--score-only", action="store_true", help="score the files in --work")
+    parser.add_argument("--json", type=Path, default=None)
+    args = parser.parse_args()
+    args.work = args.work.resolve()
+    args.work.mkdir(parents=True, exist_ok=True)
+    dives = generate(args)
+    if not args.score_only:
+        print(f"workflow: {run_workflow(args, dives):.0f} s on {args.cores} cores", flush=True)
+    conf = yaml.safe_load((REPO / "config" / "config.yaml").read_text())
+    registry = load_registry()
+    rows = []
+    print("\t".join(COLUMNS))
+    for seed, dive in zip(parse_seeds(args.seeds), dives, strict=True):
+        specs = plan_dive(seed, args.objects, args.difficulty, args.frames, args.width, args.height)
+        for spec in specs:
+            rows.append(score_object(args, dive, spec, registry, conf))
+            print("\t".join(fmt(rows[-1].get(c)) for c in COLUMNS), flush=True)
+    summary = report(rows)
+    print(json.dumps(summary, indent=1))
+    write_json(args.json or args.work / f"eval-{args.difficulty}.json", {"rows": rows, **summary})
+
+
+if __name__ == "__main__":
+    main()
