@@ -21,6 +21,11 @@ KINDS = {
 }
 """Model kind -> (transformers model class, processor class). SAM 2 loads as ``sam``."""
 DEFAULT_MODELS_DIR = "models"
+OFFLINE_ALTERNATIVE = {
+    "grounding_dino": "segment backend (geometric, provided)",
+    "sam": "segment backend (geometric, provided)",
+    "dinov2": "pose feature backend (templates.backend: silhouette)",
+}
 FETCH_COMMAND = "poseidon fetch-models"
 
 
@@ -54,8 +59,8 @@ def missing_message(kind: str, model: str, models_dir: str | Path) -> str:
         f"{kind} model '{model}' is not available offline: not a folder, not in "
         f"{model_folder(model, models_dir)}, not in the Hugging Face cache. On a machine with "
         f"internet access run `{FETCH_COMMAND} --models-dir {models_dir}` (or `snakemake "
-        f"--cores 1 fetch_models`), then copy {models_dir}/ here; or choose an offline segment "
-        "backend (geometric, provided) in the config."
+        f"--cores 1 fetch_models`), then copy {models_dir}/ here; or choose an offline "
+        f"{OFFLINE_ALTERNATIVE.get(kind, 'backend')} in the config."
     )
 
 
