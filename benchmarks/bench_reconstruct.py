@@ -76,7 +76,9 @@ def main() -> None:
     dive = generate_dive(root / "dive", args.seed, n_objects=1, n_frames=80)
     obj = next(p for p in dive.iterdir() if p.is_dir())
     preprocess_images(obj / "frames", root / "images", dive / "overlay.png")
-    conf = {"num_threads": args.threads}
+    # Sequential matching throughout, so the growth is that of the clip-length method (auto
+    # would match every pair of the 20- and 40-frame clips).
+    conf = {"num_threads": args.threads, "matching": "sequential"}
     rows = []
     for n in (20, 40, 80):
         out = root / f"clip{n}"

@@ -72,6 +72,8 @@ def run_workflow(args, dives: list[Path]) -> float:
     cfg.write_text(yaml.safe_dump(workflow_config(args, dives)))
     cmd = [SNAKEMAKE, "--cores", str(args.cores), "--nolock", "--configfile", str(cfg)]
     cmd += ["--rerun-triggers", "mtime", "--quiet", "rules"]
+    if args.forcerun:
+        cmd += ["--forcerun", *args.forcerun]
     t = time.perf_counter()
     with open(args.work / "snakemake.log", "w") as log:
         subprocess.run(cmd, cwd=REPO, stdout=log, stderr=subprocess.STDOUT, check=False)
@@ -116,7 +118,7 @@ def score_object(args, dive: Path, spec, registry, conf) -> dict:
         row["dice"] = score_masks(dive_obj, res / "masks", res / "masks.json")["dice"]
     if (res / "cloud_object.ply").exists():
         scene = build_scene(spec, registry[spec.model])
-        n_images = len(list((res / "images").iterdir()))
+        n_images = len(list((res / "images").glob("*.png")))  # not .snakemake_timestamp
         rec = score_reconstruction(res, dive_obj, scene, n_images)
         row.update({k: v for k, v in rec.items() if k != "model"})
     if (res / "metrics.json").exists():
@@ -193,6 +195,9 @@ def main() -> None:
     parser.add_argument("--cores", type=int, default=2)
     parser.add_argument("--work", type=Path, required=True)
     parser.add_argument("--score-only", action="store_true", help="score the files in --work")
+    parser.add_argument(
+        "--forcerun", nargs="+", default=None, help="rules to rerun with what follows them"
+    )
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args()
     args.work = args.work.resolve()

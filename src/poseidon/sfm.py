@@ -38,7 +38,8 @@ default_conf = {
     "clahe_clip": 2.0,
     "matching": "auto",
     "overlap": 10,
-    "exhaustive_max_images": 20,
+    "quadratic_overlap": False,
+    "exhaustive_max_images": 50,
     "min_num_inliers": 15,
     "num_threads": -1,
     "seed": 0,
@@ -159,6 +160,7 @@ def match(database: Path, mode: str, conf: dict) -> None:
     if mode == "sequential":
         pairing = pycolmap.SequentialPairingOptions()
         pairing.overlap = conf["overlap"]
+        pairing.quadratic_overlap = conf["quadratic_overlap"]
         pycolmap.match_sequential(database, opts, pairing, verify, device=pycolmap.Device.auto)
     else:
         pycolmap.match_exhaustive(

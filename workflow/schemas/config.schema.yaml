@@ -44,6 +44,7 @@ properties:
       matching: {enum: [auto, sequential, exhaustive]}
       exhaustive_max_images: {type: integer, minimum: 0}
       overlap: {type: integer, minimum: 1}
+      quadratic_overlap: {type: boolean}
       min_num_inliers: {type: integer, minimum: 5}
       seed: {type: integer, minimum: 0}
     additionalProperties: false
