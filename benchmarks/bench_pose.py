@@ -25,6 +25,7 @@ import yaml
 from poseidon import coarse_pose as cp
 from poseidon.cad import load_registry
 from poseidon.io import read_json
+from poseidon.models import save_random_dinov2
 from poseidon.synth import generate_dive
 from poseidon.templates import ensure_templates, load_templates, make_extractor
 
@@ -35,15 +36,8 @@ def random_vits14_reg(folder: Path) -> Path:
     """DINOv2 ViT-S/14 with registers, random weights, saved like a fetched model."""
     if (folder / "config.json").is_file():
         return folder
-    import torch
-    from transformers import (
-        BitImageProcessorPil,
-        Dinov2WithRegistersConfig,
-        Dinov2WithRegistersModel,
-    )
-
-    torch.manual_seed(0)
-    config = Dinov2WithRegistersConfig(
+    return save_random_dinov2(
+        folder,
         hidden_size=384,
         num_hidden_layers=12,
         num_attention_heads=6,
@@ -51,11 +45,6 @@ def random_vits14_reg(folder: Path) -> Path:
         image_size=518,
         num_register_tokens=4,
     )
-    Dinov2WithRegistersModel(config).save_pretrained(folder)
-    BitImageProcessorPil(
-        image_mean=[0.485, 0.456, 0.406], image_std=[0.229, 0.224, 0.225]
-    ).save_pretrained(folder)
-    return folder
 
 
 def templates_conf(backend: str, work: Path, n_templates: int | None) -> dict:

@@ -13,20 +13,13 @@ os.environ["HF_HUB_OFFLINE"] = "1"
 
 from poseidon.features import BACKENDS, load_extractor  # noqa: E402
 from poseidon.features.silhouette import ray_lengths  # noqa: E402
-from poseidon.models import MissingModelError  # noqa: E402
+from poseidon.models import MissingModelError, save_random_dinov2  # noqa: E402
 
 
 def build_tiny_dinov2(folder: Path) -> Path:
     """DINOv2 with registers, random weights, 3 blocks of width 32, saved like a hub model."""
-    import torch
-    from transformers import (
-        BitImageProcessorPil,
-        Dinov2WithRegistersConfig,
-        Dinov2WithRegistersModel,
-    )
-
-    torch.manual_seed(0)
-    config = Dinov2WithRegistersConfig(
+    return save_random_dinov2(
+        folder,
         hidden_size=32,
         num_hidden_layers=3,
         num_attention_heads=2,
@@ -35,11 +28,6 @@ def build_tiny_dinov2(folder: Path) -> Path:
         image_size=56,
         num_register_tokens=4,
     )
-    Dinov2WithRegistersModel(config).save_pretrained(folder)
-    BitImageProcessorPil(
-        image_mean=[0.485, 0.456, 0.406], image_std=[0.229, 0.224, 0.225]
-    ).save_pretrained(folder)
-    return folder
 
 
 @pytest.fixture(scope="module")

@@ -160,3 +160,25 @@ def configured_models(config: Mapping, models_dir: str | None = None) -> list[tu
     if models_dir is not None:
         found = [(k, m, models_dir) for k, m, _ in found]
     return found
+
+
+def save_random_dinov2(folder: str | Path, **config) -> Path:
+    """A DINOv2-with-registers model of random weights and ``config`` (transformers'
+    ``Dinov2WithRegistersConfig`` fields), saved in ``folder`` like a fetched model.
+
+    For timing and testing the real loading and feature code where no weights can be had.
+    """
+    import torch
+    from transformers import (
+        BitImageProcessorPil,
+        Dinov2WithRegistersConfig,
+        Dinov2WithRegistersModel,
+    )
+
+    folder = Path(folder)
+    torch.manual_seed(0)
+    Dinov2WithRegistersModel(Dinov2WithRegistersConfig(**config)).save_pretrained(folder)
+    BitImageProcessorPil(
+        image_mean=[0.485, 0.456, 0.406], image_std=[0.229, 0.224, 0.225]
+    ).save_pretrained(folder)
+    return folder
