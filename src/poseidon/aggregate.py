@@ -15,7 +15,7 @@ import trimesh
 from poseidon.cad import CadModel, load_registry, model_from_mesh
 from poseidon.cloud import read_ply, write_ply
 from poseidon.icp import trimmed_icp
-from poseidon.io import read_json, write_json
+from poseidon.io import read_json, upstream_status, write_json
 from poseidon.rotation_avg import ransac_rotation
 from poseidon.scale import ransac_scale
 from poseidon.transforms import invert, make_T
@@ -51,15 +51,6 @@ def _scale_cloud(src: Path, dst: Path, s: float) -> None:
     pc = read_ply(src)
     pc.points = pc.points * np.float32(s)
     write_ply(dst, pc, [f"scaled by {s:.9g} to meters"])
-
-
-def upstream_status(*docs: dict) -> str:
-    """``"ok"``, or the first upstream failure as ``"<stage>: <reason>"``."""
-    for doc in docs:
-        status = doc.get("status", "ok")
-        if status != "ok":
-            return status if ":" in status else f"{doc.get('stage', 'upstream')}: {status}"
-    return "ok"
 
 
 def hypothesis_arrays(hyps: dict, cams: dict) -> tuple[list, np.ndarray, np.ndarray]:

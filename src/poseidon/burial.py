@@ -14,9 +14,9 @@ import numpy as np
 import open3d as o3d
 import trimesh
 
-from poseidon.aggregate import read_points, upstream_status
+from poseidon.aggregate import read_points
 from poseidon.evaluate import burial_depth, oriented_height
-from poseidon.io import read_json, write_json
+from poseidon.io import read_json, upstream_status, write_json
 from poseidon.transforms import apply, invert, make_T
 
 

@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
-from poseidon.io import read_json, write_json
+from poseidon.io import read_json, upstream_status, write_json
 
 default_conf = {
     "min_ratio": 0.5,
@@ -319,14 +319,7 @@ def main(
     cloud = read_ply(dense_ply)
     views = load_views(cameras_json)
     masks = load_masks(masks_json, masks_dir, views)
-    status = next(
-        (
-            d["status"]
-            for d in map(read_json, (cameras_json, masks_json))
-            if d.get("status", "ok") != "ok"
-        ),
-        "ok",
-    )
+    status = upstream_status(read_json(cameras_json), read_json(masks_json))
     if status == "ok" and not masks:
         status = f"segment_cloud: {masks_json} has no mask of a registered frame"
     if status == "ok":

@@ -27,7 +27,7 @@ from scipy.spatial import cKDTree
 from threadpoolctl import threadpool_limits
 
 from poseidon.features import FeatureExtractor
-from poseidon.io import read_json
+from poseidon.io import read_json, upstream_status
 from poseidon.retrieval import nearest
 from poseidon.templates import (
     TemplateSet,
@@ -449,7 +449,7 @@ def main(
     """
     conf = make_conf(conf)
     masks_doc, cams = read_json(masks_json), read_json(cameras)
-    status = next((d["status"] for d in (cams, masks_doc) if d.get("status", "ok") != "ok"), "ok")
+    status = upstream_status(cams, masks_doc)
     extractor = extractor or make_extractor(tset.conf)
     refiner = make_refiner(tset, conf) if status == "ok" else None
     masks_dir = Path(masks_json).parent / "masks"

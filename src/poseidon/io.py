@@ -34,3 +34,12 @@ def write_json(path: str | Path, data: dict) -> Path:
 def read_json(path: str | Path) -> dict:
     with open(path) as fh:
         return json.load(fh)
+
+
+def upstream_status(*docs: dict) -> str:
+    """``"ok"``, or the first failure among stage files' contents as ``"<stage>: <reason>"``."""
+    for doc in docs:
+        status = doc.get("status", "ok")
+        if status != "ok":
+            return status if ":" in status else f"{doc.get('stage', 'upstream')}: {status}"
+    return "ok"

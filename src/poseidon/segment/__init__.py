@@ -20,7 +20,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from poseidon.io import read_json, write_json
+from poseidon.io import read_json, upstream_status, write_json
 from poseidon.segment.base import INPUTS, FrameMask, Segmenter, SegmentInputs, deep_merge
 from poseidon.segment.hull import box_of, convex_hull
 
@@ -91,11 +91,9 @@ def _write_mask(path: Path, mask: np.ndarray) -> None:
         raise OSError(f"{path}: cannot write mask")
 
 
-def upstream_status(inputs: SegmentInputs) -> str:
+def cameras_status(inputs: SegmentInputs) -> str:
     """``"ok"``, or the failure recorded in the cameras.json the backend reads."""
-    if inputs.cameras is None:
-        return "ok"
-    return read_json(inputs.cameras).get("status", "ok")
+    return "ok" if inputs.cameras is None else upstream_status(read_json(inputs.cameras))
 
 
 def main(conf: Mapping, inputs: SegmentInputs, masks_dir: Path, report: Path) -> Path:
@@ -111,7 +109,7 @@ def main(conf: Mapping, inputs: SegmentInputs, masks_dir: Path, report: Path) ->
     segmenter = load_segmenter(name, conf.get(name))
     segmenter.check(inputs)
     start = time.perf_counter()
-    status = upstream_status(inputs)
+    status = cameras_status(inputs)
     if status == "ok":
         try:
             results = segmenter.segment(inputs)
