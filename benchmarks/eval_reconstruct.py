@@ -11,8 +11,14 @@ seed and in aggregate, against the targets of issue 4:
   < 1 % of the camera distance; >= 70 % of the visible object surface within 2 cm of a point;
 - object cloud precision >= 0.9 and recall >= 0.8 (points within 2 cm of the true object).
 
-Lengths in the clouds are compared at true scale: the reconstruction is brought onto the truth
-by a similarity fitted to the camera poses (centres and axes).
+Lengths in the clouds are compared at true scale, with the protocol of Tanks and Temples: the
+reconstruction is brought onto the truth by a similarity fitted to the camera poses (centres and
+axes), then that similarity is refined by ICP of the whole dense cloud (floor and object) onto
+the true scene surface. The refinement matters because the camera orientations absorb the error
+of the self-calibrated principal point (a cy off by 10 px pitches every camera by about
+10 / f rad), so a cameras-only fit tilts a scene that is itself right by up to a degree, which
+moves an object 3 m away by 2-5 cm. The cloud figures of the cameras-only fit are reported too
+(``*_cam``), as is the angle and shift of the refinement.
 
     .venv/bin/python benchmarks/eval_reconstruct.py --seeds 0-9 --json eval.json
 """
@@ -31,7 +37,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from poseidon import cloud, dense, sfm
-from poseidon.align import align_cameras, alignment_rms, apply_sim3
+from poseidon.align import align_cameras, alignment_rms, sim3_matrix
 from poseidon.cad import load_registry
 from poseidon.io import read_json, write_json
 from poseidon.preprocess import preprocess_images
@@ -68,6 +74,58 @@ def visible_object(scene, gt: dict, stems: list[str], step: int = 4) -> np.ndarr
     return np.concatenate(pts)
 
 
+def refine_on_scene(points: np.ndarray, meshes, tols=(0.05, 0.03, 0.02)) -> np.ndarray:
+    """4x4 similarity that moves ``points`` onto the true surfaces (ICP with scale, the
+    correspondence distance shrinking over ``tols``, in metres), as Tanks and Temples refines
+    its trajectory alignment. Surface samples far from every point are left out."""
+    import open3d as o3d
+    import trimesh
+
+    lo, hi = points.min(axis=0) - tols[0], points.max(axis=0) + tols[0]
+    parts = []
+    for mesh in meshes:
+        inside = np.all((mesh.triangles_center >= lo) & (mesh.triangles_center <= hi), axis=1)
+        if inside.any():
+            parts.append(mesh.submesh([np.flatnonzero(inside)], append=True))
+    surface = trimesh.util.concatenate(parts).sample(400_000, seed=0)
+    gap, _ = cKDTree(points).query(surface, workers=2)
+    step = max(1, len(points) // 100_000)
+    source = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points[::step]))
+    target = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(surface[gap < tols[0]]))
+    est = o3d.pipelines.registration.TransformationEstimationPointToPoint(with_scaling=True)
+    crit = o3d.pipelines.registration.ICPConvergenceCriteria(max_iteration=50)
+    T = np.eye(4)
+    for tol in tols:
+        T = o3d.pipelines.registration.registration_icp(
+            source, target, tol, T, est, crit
+        ).transformation
+    return T
+
+
+def cloud_figures(dense_pts, obj_pts, obj_mesh, floor_mesh, seen) -> dict:
+    """Accuracy, coverage, precision and recall of the dense and object clouds (truth frame)."""
+    d_dense_obj = cloud.surface_distance(dense_pts, [obj_mesh])
+    d_dense_floor = cloud.surface_distance(dense_pts, [floor_mesh])
+    near, _ = cKDTree(dense_pts).query(seen, workers=2)
+    d_obj = cloud.surface_distance(obj_pts, [obj_mesh])
+    on_object = (d_dense_obj < TOL_M) & (d_dense_obj < d_dense_floor)
+    in_object_cloud = np.zeros(len(dense_pts), bool)
+    if len(obj_pts):
+        gap, _ = cKDTree(obj_pts).query(dense_pts[on_object], workers=2)
+        in_object_cloud[np.flatnonzero(on_object)[gap < 1e-6]] = True
+    return {
+        "dense_med_m": float(np.median(np.minimum(d_dense_obj, d_dense_floor))),
+        "coverage": float(np.mean(near < TOL_M)),
+        "precision": float(np.mean(d_obj < TOL_M)) if len(d_obj) else 0.0,
+        "precision_3cm": float(np.mean(d_obj < 1.5 * TOL_M)) if len(d_obj) else 0.0,
+        "recall": float(in_object_cloud[on_object].mean()) if on_object.any() else 0.0,
+    }
+
+
+def transformed(T: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    return pts @ T[:3, :3].T + T[:3, 3]
+
+
 def score(work: Path, obj_dir: Path, scene, n_images: int) -> dict:
     gt = read_json(obj_dir / "gt.json")
     cams = read_json(work / "cameras.json")
@@ -77,36 +135,37 @@ def score(work: Path, obj_dir: Path, scene, n_images: int) -> dict:
     obj_mesh = scene.coat.copy().apply_transform(scene.T_obj2floor)
     distance = float(np.linalg.norm(T_true[:, :3, 3] - obj_mesh.centroid, axis=1).mean())
     K = np.array(cams["frames"][stems[0]]["K"])
-    s, R, t = align_cameras(T_est, T_true)
-    dense_pts = apply_sim3(s, R, t, cloud.read_ply(work / "dense.ply").points)
-    d_dense_obj = cloud.surface_distance(dense_pts, [obj_mesh])
-    d_dense_floor = cloud.surface_distance(dense_pts, [scene.floor.mesh])
-    d_all = np.minimum(d_dense_obj, d_dense_floor)
+    T_cam = sim3_matrix(*align_cameras(T_est, T_true))
+    dense_pts = transformed(T_cam, cloud.read_ply(work / "dense.ply").points)
+    obj_pts = transformed(T_cam, cloud.read_ply(work / "cloud_object.ply").points)
     seen = visible_object(scene, gt, stems[::2])
-    near, _ = cKDTree(dense_pts).query(seen, workers=2)
-    obj_pts = apply_sim3(s, R, t, cloud.read_ply(work / "cloud_object.ply").points)
-    d_obj = cloud.surface_distance(obj_pts, [obj_mesh])
-    on_object = (d_dense_obj < TOL_M) & (d_dense_obj < d_dense_floor)
-    obj_tree = cKDTree(obj_pts) if len(obj_pts) else None
-    in_object_cloud = np.zeros(len(dense_pts), bool)
-    if obj_tree is not None:
-        gap, _ = obj_tree.query(dense_pts[on_object], workers=2)
-        in_object_cloud[np.flatnonzero(on_object)[gap < 1e-6]] = True
+    floor = scene.floor.mesh
+    cam_fit = cloud_figures(dense_pts, obj_pts, obj_mesh, floor, seen)
+    T_ref = refine_on_scene(dense_pts, [obj_mesh, floor])
+    fit = cloud_figures(
+        transformed(T_ref, dense_pts), transformed(T_ref, obj_pts), obj_mesh, floor, seen
+    )
+    R_ref = T_ref[:3, :3] / np.cbrt(np.linalg.det(T_ref[:3, :3]))
+    pp_err = np.hypot(K[0, 2] - gt["K"][0][2], K[1, 2] - gt["K"][1][2])
     return {
         "model": gt["cad_model"],
         "frames": n_images,
         "registered": len(stems) / n_images,
         "cam_rms": alignment_rms(T_est[:, :3, 3], T_true[:, :3, 3]) / distance,
         "focal_err": abs(K[0, 0] / gt["K"][0][0] - 1.0),
+        "pp_err_deg": float(np.degrees(np.arctan(pp_err / K[0, 0]))),
         "reproj_px": cams["reprojection_error_px"],
         "n_sparse": cams["n_points3D"],
         "n_dense": len(dense_pts),
         "dense_ratio": len(dense_pts) / max(cams["n_points3D"], 1),
-        "dense_med": float(np.median(d_all)) / distance,
-        "coverage": float(np.mean(near < TOL_M)),
-        "precision": float(np.mean(d_obj < TOL_M)) if len(d_obj) else 0.0,
-        "precision_3cm": float(np.mean(d_obj < 1.5 * TOL_M)) if len(d_obj) else 0.0,
-        "recall": float(in_object_cloud[on_object].mean()) if on_object.any() else 0.0,
+        "dense_med": fit.pop("dense_med_m") / distance,
+        **fit,
+        "dense_med_cam": cam_fit.pop("dense_med_m") / distance,
+        **{f"{k}_cam": v for k, v in cam_fit.items()},
+        "refine_deg": float(np.degrees(np.arccos(np.clip((np.trace(R_ref) - 1) / 2, -1, 1)))),
+        "refine_shift_m": float(
+            np.linalg.norm(transformed(T_ref, obj_mesh.centroid[None])[0] - obj_mesh.centroid)
+        ),
         "distance_m": distance,
     }
 

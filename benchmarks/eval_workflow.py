@@ -5,7 +5,8 @@ offline backends of config/config.yaml), then scores every object:
 
 - reconstruction (issue 4): frames registered, camera RMS after a similarity fit, focal
   error, reprojection error, dense density / accuracy / coverage, object cloud precision
-  and recall (the scoring of eval_reconstruct.py, here on the geometric masks);
+  and recall (the scoring of eval_reconstruct.py, here on the geometric masks: clouds
+  aligned by the cameras then refined on the true scene, and by the cameras alone);
 - segmentation (issue 5): mean Dice of the masks against the true visible masks;
 - aggregation (issue 7): burial depth and ratio errors and AR_MSSD of the final poses, with
   ICP (the workflow's files) and without it (refine_pose, burial and evaluate rerun here with
@@ -160,6 +161,10 @@ def report(rows: list[dict]) -> dict:
         "recall_80": count("recall", lambda v: v >= 0.8),
         "mean_precision": mean(rows, "precision"),
         "mean_recall": mean(rows, "recall"),
+        "precision_90_cameras_only": count("precision_cam", lambda v: v >= 0.9),
+        "mean_precision_cameras_only": mean(rows, "precision_cam"),
+        "mean_recall_cameras_only": mean(rows, "recall_cam"),
+        "mean_refine_deg": mean(rows, "refine_deg"),
         "mean_dice": mean(rows, "dice", 0.0),
         "mean_depth_err_m": mean(ok, "depth_err_m"),
         "mean_ratio_err": mean(ok, "ratio_err"),
@@ -173,7 +178,8 @@ def report(rows: list[dict]) -> dict:
 
 COLUMNS = [
     "dive", "object", "model", "status", "registered", "cam_rms", "focal_err", "reproj_px",
-    "dense_ratio", "dense_med", "coverage", "precision", "recall", "dice", "depth_err_m",
+    "dense_ratio", "dense_med", "coverage", "precision", "recall", "precision_cam", "refine_deg",
+    "dice", "depth_err_m",
     "noicp_depth_err_m", "ratio_err", "ar_mssd", "noicp_ar_mssd", "mono_ar_mssd",
 ]  # fmt: skip
 

@@ -73,13 +73,15 @@ dense:
     # Frames larger than this (longest side, pixels) are matched downscaled.
     max_image_size: 1280
     # Stereo partners: median triangulation angle over the shared sparse points, target and range.
-    pair_angle_deg: 6.0
+    pair_angle_deg: 10.0
     min_angle_deg: 2.0
     max_angle_deg: 20.0
-    # Partners per view (each gives a depth map; they are merged where they agree).
-    pairs_per_view: 2
-    # Matching window (pixels, odd).
-    block_size: 5
+    # Partners per view (each gives a depth map; a pixel keeps the mean of the estimates near
+    # their median where those are at least half of them).
+    pairs_per_view: 4
+    # Matching window (pixels, odd). Large windows suit the weakly textured, shiny surfaces of
+    # munitions and barrels; small ones keep thin parts.
+    block_size: 9
     # Views each depth is checked against, and how many must agree (relative depth_tol).
     consistency_views: 8
     min_consistent: 2

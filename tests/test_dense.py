@@ -15,7 +15,7 @@ from poseidon.align import align_cameras, apply_sim3
 from poseidon.cad import load_registry
 from poseidon.cloud import depth_points, load_views, read_ply, surface_distance
 from poseidon.dense.base import SparseView
-from poseidon.dense.cpu_mvs import Rectified
+from poseidon.dense.cpu_mvs import Rectified, merge_depths
 from poseidon.io import read_json
 from poseidon.preprocess import preprocess_images
 from poseidon.render import Renderer
@@ -52,6 +52,17 @@ def test_rectified_pair_aligns_rows_and_gives_back_depth():
     np.testing.assert_allclose(rows[0][:, 0] - rows[1][:, 0], rect.disparity(X), atol=1e-6)
     z_rect = rect.f * rect.baseline / (rect.disparity(X) - (rect.cx["a"] - rect.cx["b"]))
     np.testing.assert_allclose(z_rect, (X - a.center) @ rect.R[2], rtol=1e-9)
+
+
+def test_pair_depths_merge_by_majority_around_their_median():
+    """Four pairs: one outlier is dropped and the rest averaged; two that disagree give
+    nothing; a pixel only one pair saw keeps that depth; none saw it: 0."""
+    maps = np.zeros((4, 1, 4), np.float32)
+    maps[:, 0, 0] = [2.00, 2.01, 1.99, 2.50]
+    maps[:2, 0, 1] = [2.0, 2.3]
+    maps[2, 0, 2] = 3.0
+    merged = merge_depths(list(maps), tol=0.01)
+    np.testing.assert_allclose(merged[0], [2.0, 0.0, 3.0, 0.0], atol=1e-6)
 
 
 def test_backend_choice():

@@ -4,18 +4,24 @@ Every registered view is paired with the neighbours whose median triangulation a
 shared sparse points is closest to ``pair_angle_deg``; each pair is rectified (Fusiello's
 construction: a common rotation whose x axis is the baseline), matched with OpenCV's
 semi-global block matching over the disparity range the sparse points allow, and turned into a
-depth map of the reference view. Fusion keeps a pixel's point only where the depth maps of at
+depth map of the reference view; a view's pair maps are merged by majority around their median.
+Fusion keeps a pixel's point only where the depth maps of at
 least ``min_consistent`` other views agree with it (``depth_tol``, relative), which removes
 marine snow and mismatches, averages the agreeing estimates, and marks the agreeing pixels as
 used so each surface point is written once (from every ``pixel_step``-th row and column of the
 view that first sees it). Normals come from the smoothed depth map.
 
 SGM was chosen over plane sweeping because OpenCV's implementation is fast and robust on two
-cores; pairs are small-baseline in survey clips, which rectifies well.
+cores; pairs are small-baseline in survey clips, which rectifies well. On the evaluation clips
+(benchmarks/eval_workflow.py) the depth noise of a weakly textured barrel 3-4 m away fell most
+with more and wider pairs and a larger window (4 pairs at 10 deg, block 9; 2 at 6 deg, block 5
+before); wider still (14 deg) loses coverage to occlusion, and matching upsampled frames did not
+help.
 """
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import cv2
@@ -182,13 +188,18 @@ def pair_depth(
 
 
 def merge_depths(depths: list[np.ndarray], tol: float) -> np.ndarray:
-    """One depth map from a view's pairs: the mean where they agree, the one where one exists."""
+    """One depth map from a view's pairs: at each pixel the mean of the estimates within ``tol``
+    (relative) of their median, kept where they are at least half of the estimates there."""
     stack = np.stack(depths)
     valid = stack > 0
     n = valid.sum(axis=0)
-    mean = np.where(n > 0, stack.sum(axis=0) / np.maximum(n, 1), 0.0)
-    spread = np.where(valid, np.abs(stack - mean), 0.0).max(axis=0)
-    mean[spread > tol * mean] = 0.0
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN pixels: no estimate
+        med = np.nanmedian(np.where(valid, stack, np.nan), axis=0)
+        inlier = valid & (np.abs(stack - med) <= tol * med)
+    k = inlier.sum(axis=0)
+    mean = np.where(inlier, stack, 0.0).sum(axis=0) / np.maximum(k, 1)
+    mean[(k == 0) | (2 * k < n)] = 0.0
     return mean.astype(np.float32)
 
 
@@ -280,12 +291,12 @@ class CpuMvs(DenseBackend):
     name = "cpu"
     default_conf = {
         "max_image_size": 1280,
-        "pair_angle_deg": 6.0,
+        "pair_angle_deg": 10.0,
         "min_angle_deg": 2.0,
         "max_angle_deg": 20.0,
-        "pairs_per_view": 2,
+        "pairs_per_view": 4,
         "min_shared_points": 30,
-        "block_size": 5,
+        "block_size": 9,
         "uniqueness_ratio": 10,
         "speckle_window": 100,
         "disparity_margin": 0.25,
