@@ -266,6 +266,24 @@ def tiny_scene(tmp_path: Path, similarity: np.ndarray, n_frames: int = 8):
     return SegmentInputs(images, cameras=cameras, dense=dense), truth
 
 
+def test_floor_plane_is_the_one_with_nothing_below_it():
+    """A large slanted face holds more points than the floor; with the cameras given, the
+    floor wins because half the floor lies below the slanted plane, and nothing below it."""
+    from poseidon.segment.geometric import fit_plane
+
+    rng = np.random.default_rng(0)
+    floor = np.column_stack([rng.uniform(-1, 1, (1000, 2)), rng.normal(0, 0.002, 1000)])
+    x = rng.uniform(0, 1, 1300)
+    face = np.column_stack([x, rng.uniform(-1, 1, 1300), 0.5 * x + rng.normal(0, 0.002, 1300)])
+    points = np.vstack([floor, face])
+    cameras = np.array([[0.0, -3.0, 2.0], [1.0, -3.0, 2.0]])
+    n, _, _ = fit_plane(points, 0.01, 300, np.random.default_rng(1))
+    assert abs(n[2]) < 0.95  # most inliers alone: the slanted face
+    n, d, inliers = fit_plane(points, 0.01, 300, np.random.default_rng(1), cameras)
+    assert abs(n[2]) > 0.999 and abs(d) < 0.005
+    assert inliers[:1000].mean() > 0.99 and inliers[1000:].mean() < 0.1
+
+
 @pytest.mark.parametrize("scale", [0.05, 30.0])
 def test_geometric_finds_the_object_at_any_scale_and_orientation(tmp_path, scale):
     S = make_T(Rotation.from_rotvec([0.4, -2.0, 1.1]).as_matrix() * scale, [3.0, -7.0, 1.0])

@@ -79,10 +79,21 @@ def view_centre(points: np.ndarray, cams: list[dict], window: float) -> tuple[np
 
 
 def fit_plane(
-    points: np.ndarray, threshold: float, iterations: int, rng: np.random.Generator
+    points: np.ndarray,
+    threshold: float,
+    iterations: int,
+    rng: np.random.Generator,
+    viewpoints: np.ndarray | None = None,
 ) -> tuple[np.ndarray, float, np.ndarray]:
-    """RANSAC plane (unit normal n, offset d with n.p + d = 0) and its inliers, refined by SVD."""
-    best = np.zeros(len(points), bool)
+    """RANSAC floor plane (unit normal n, offset d with n.p + d = 0) and its inliers, refined
+    by SVD.
+
+    With ``viewpoints`` (camera centres) a plane scores its inliers less the points more than
+    three thresholds beyond it, on the side away from the cameras: nothing lies below the
+    floor, while a plane through an object that fills much of the view and the floor past it
+    can gather as many inliers as the floor itself (a barrel 2 m away did).
+    """
+    best, best_score = np.zeros(len(points), bool), -np.inf
     for _ in range(iterations):
         a, b, c = points[rng.choice(len(points), 3, replace=False)]
         n = np.cross(b - a, c - a)
@@ -90,9 +101,14 @@ def fit_plane(
         if norm < 1e-12:
             continue
         n /= norm
-        inliers = np.abs(points @ n - n @ a) < threshold
-        if inliers.sum() > best.sum():
-            best = inliers
+        height = points @ n - n @ a
+        inliers = np.abs(height) < threshold
+        score = float(inliers.sum())
+        if viewpoints is not None:
+            side = np.sign(np.median(viewpoints @ n - n @ a)) or 1.0
+            score -= float(np.sum(side * height < -3.0 * threshold))
+        if score > best_score:
+            best, best_score = inliers, score
     if best.sum() < 3:
         raise ValueError("no floor plane found in the dense cloud")
     for _ in range(2):
@@ -157,8 +173,10 @@ class Geometric(Segmenter):
         near = np.linalg.norm(points - centre, axis=1) < c["floor_radius"] * scale
         if near.sum() < 3:
             raise ValueError("too few dense points near the centre of the cameras' view")
-        n, d, _ = fit_plane(points[near], c["plane_threshold"] * scale, c["ransac_iterations"], rng)
         cam_centres = np.array([invert(cam["T_world2cam"])[:3, 3] for cam in cams])
+        n, d, _ = fit_plane(
+            points[near], c["plane_threshold"] * scale, c["ransac_iterations"], rng, cam_centres
+        )
         if np.median(cam_centres @ n + d) < 0:
             n, d = -n, -d
         height = points @ n + d
