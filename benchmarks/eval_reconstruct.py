@@ -43,7 +43,7 @@ from poseidon.io import read_json, write_json
 from poseidon.preprocess import preprocess_images
 from poseidon.render import Renderer
 from poseidon.synth import build_scene, generate_dive, plan_dive
-from poseidon.transforms import invert
+from poseidon.transforms import apply, invert
 
 TOL_M = 0.02
 
@@ -122,10 +122,6 @@ def cloud_figures(dense_pts, obj_pts, obj_mesh, floor_mesh, seen) -> dict:
     }
 
 
-def transformed(T: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    return pts @ T[:3, :3].T + T[:3, 3]
-
-
 def score(work: Path, obj_dir: Path, scene, n_images: int) -> dict:
     gt = read_json(obj_dir / "gt.json")
     cams = read_json(work / "cameras.json")
@@ -136,15 +132,13 @@ def score(work: Path, obj_dir: Path, scene, n_images: int) -> dict:
     distance = float(np.linalg.norm(T_true[:, :3, 3] - obj_mesh.centroid, axis=1).mean())
     K = np.array(cams["frames"][stems[0]]["K"])
     T_cam = sim3_matrix(*align_cameras(T_est, T_true))
-    dense_pts = transformed(T_cam, cloud.read_ply(work / "dense.ply").points)
-    obj_pts = transformed(T_cam, cloud.read_ply(work / "cloud_object.ply").points)
+    dense_pts = apply(T_cam, cloud.read_ply(work / "dense.ply").points)
+    obj_pts = apply(T_cam, cloud.read_ply(work / "cloud_object.ply").points)
     seen = visible_object(scene, gt, stems[::2])
     floor = scene.floor.mesh
     cam_fit = cloud_figures(dense_pts, obj_pts, obj_mesh, floor, seen)
     T_ref = refine_on_scene(dense_pts, [obj_mesh, floor])
-    fit = cloud_figures(
-        transformed(T_ref, dense_pts), transformed(T_ref, obj_pts), obj_mesh, floor, seen
-    )
+    fit = cloud_figures(apply(T_ref, dense_pts), apply(T_ref, obj_pts), obj_mesh, floor, seen)
     R_ref = T_ref[:3, :3] / np.cbrt(np.linalg.det(T_ref[:3, :3]))
     pp_err = np.hypot(K[0, 2] - gt["K"][0][2], K[1, 2] - gt["K"][1][2])
     return {
@@ -164,7 +158,7 @@ def score(work: Path, obj_dir: Path, scene, n_images: int) -> dict:
         **{f"{k}_cam": v for k, v in cam_fit.items()},
         "refine_deg": float(np.degrees(np.arccos(np.clip((np.trace(R_ref) - 1) / 2, -1, 1)))),
         "refine_shift_m": float(
-            np.linalg.norm(transformed(T_ref, obj_mesh.centroid[None])[0] - obj_mesh.centroid)
+            np.linalg.norm(apply(T_ref, obj_mesh.centroid[None])[0] - obj_mesh.centroid)
         ),
         "distance_m": distance,
     }
