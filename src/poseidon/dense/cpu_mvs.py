@@ -5,11 +5,11 @@ shared sparse points is closest to ``pair_angle_deg``; each pair is rectified (F
 construction: a common rotation whose x axis is the baseline), matched with OpenCV's
 semi-global block matching over the disparity range the sparse points allow, and turned into a
 depth map of the reference view; a view's pair maps are merged by majority around their median.
-Fusion keeps a pixel's point only where the depth maps of at
-least ``min_consistent`` other views agree with it (``depth_tol``, relative), which removes
-marine snow and mismatches, averages the agreeing estimates, and marks the agreeing pixels as
-used so each surface point is written once (from every ``pixel_step``-th row and column of the
-view that first sees it). Normals come from the smoothed depth map.
+Fusion keeps a pixel's point only where the depth maps of at least ``min_consistent`` other
+views agree with it (``depth_tol``, relative), which removes marine snow and mismatches,
+averages the agreeing estimates, and marks the agreeing pixels as used so each surface point is
+written once (from every ``pixel_step``-th row and column of the view that first sees it).
+Normals come from the smoothed depth map.
 
 SGM was chosen over plane sweeping because OpenCV's implementation is fast and robust on two
 cores; pairs are small-baseline in survey clips, which rectifies well. On the evaluation clips
