@@ -137,8 +137,13 @@ def test_matrices_rigid_and_consistent(dive):
         T_obj2floor = np.array(gt["T_obj2floor"])
         assert rigid_error(T_obj2floor) is None
         K = np.array(gt["K"])
-        assert 0.6 * 320 <= K[0, 0] <= 1.1 * 320 and K[0, 0] == K[1, 1]
+        assert 0.42 * 320 <= K[0, 0] <= 1.1 * 320 and K[0, 0] == K[1, 1]
         assert abs(K[0, 2] - 160) < 0.03 * 320 and abs(K[1, 2] - 120) < 0.03 * 240
+        camera = gt["camera"]  # the same lens in COLMAP's terms, radial distortion only
+        assert camera["model"] == "OPENCV"
+        np.testing.assert_allclose(camera["params"][:4], [K[0, 0], K[1, 1], K[0, 2], K[1, 2]])
+        k1, k2, p1, p2 = camera["params"][4:]
+        assert -0.3 <= k1 <= 0.1 and p1 == p2 == 0.0 and (k2 >= 0.75 * k1**2 if k1 < 0 else k2 == 0)
         for entry in gt["frames"].values():
             T_o2c, T_f2c = np.array(entry["T_obj2cam"]), np.array(entry["T_floor2cam"])
             assert rigid_error(T_o2c) is None and rigid_error(T_f2c) is None
@@ -197,11 +202,21 @@ def _iou(a: np.ndarray, b: np.ndarray) -> float:
     return float((a & b).sum() / max((a | b).sum(), 1))
 
 
+def pinhole_mask(path: Path, gt: dict) -> np.ndarray:
+    """A true mask of the (distorted) frame as the lens's pinhole K would see it, by OpenCV's
+    forward model of gt.json's lens (the generator inverts that model; this does not)."""
+    raw = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    K, dist = np.array(gt["K"]), np.array(gt["camera"]["params"][4:])
+    size = (gt["width"], gt["height"])
+    maps = cv2.initUndistortRectifyMap(K, dist, None, K, size, cv2.CV_32FC1)
+    return cv2.remap(raw, *maps, cv2.INTER_LINEAR) >= 128
+
+
 def test_gt_poses_and_K_reproduce_the_visible_masks(scenes, dive, registry):
-    """Render at gt.json's poses and K and compare with gt_masks/: the rebuilt coated object
-    must match exactly, the CAD grown by ``encrustation_m`` closely (the coat is lumpy; the bare
-    CAD falls well short, which is the paper's encrustation bias), and a 2 degree, 5 cm or 5 %
-    focal-length error must show."""
+    """Render at gt.json's poses and K and compare with gt_masks/ (taken out of the lens by
+    OpenCV): the rebuilt coated object must match closely, the CAD grown by ``encrustation_m``
+    too (the coat is lumpy; the bare CAD falls well short, which is the paper's encrustation
+    bias), and a 2 degree, 5 cm or 5 % focal-length error must show."""
     perturbations = {
         "rotate 2 deg": lambda T, K: (make_T(_rot_y(np.deg2rad(2.0)), [0, 0, 0]) @ T, K),
         "shift 5 cm": lambda T, K: (make_T(np.eye(3), [0.05, 0, 0]) @ T, K),
@@ -215,7 +230,7 @@ def test_gt_poses_and_K_reproduce_the_visible_masks(scenes, dive, registry):
             grown = _grown(clean, gt["encrustation_m"])
             scores = {name: [] for name in ("coat", "grown", "clean", *perturbations)}
             for stem, entry in gt["frames"].items():
-                truth = cv2.imread(str(dive / object_id / "gt_masks" / f"{stem}.png"), 0) > 0
+                truth = pinhole_mask(dive / object_id / "gt_masks" / f"{stem}.png", gt)
                 if truth.sum() < 200:
                     continue
                 T_o2c, T_f2c = np.array(entry["T_obj2cam"]), np.array(entry["T_floor2cam"])
@@ -231,11 +246,15 @@ def test_gt_poses_and_K_reproduce_the_visible_masks(scenes, dive, registry):
                     )
                     scores[name].append(_iou(out.masks[1], truth))
             assert len(scores["coat"]) >= 3
-            assert min(scores["coat"]) > 0.99, (object_id, scores["coat"])
+            # A distorting lens resamples the masks twice (into the frame, back out of it):
+            # their outlines move by up to a pixel, a few percent of a small object's area.
+            distorts = any(gt["camera"]["params"][4:])
+            assert min(scores["coat"]) > (0.9 if distorts else 0.99), (object_id, scores["coat"])
             assert np.mean(scores["grown"]) > 0.9, (object_id, scores["grown"])
             assert np.mean(scores["clean"]) < np.mean(scores["grown"])
             for name in perturbations:
-                assert np.mean(scores[name]) < 0.95, (object_id, name, scores[name])
+                worse = np.mean(scores["coat"]) - 0.05
+                assert np.mean(scores[name]) < min(worse, 0.95), (object_id, name, scores[name])
 
 
 def _rot_y(a: float) -> np.ndarray:

@@ -39,6 +39,7 @@ def _synth(args: argparse.Namespace) -> int:
         height=args.height,
         models=models,
         name=args.name,
+        lens=args.lens,
     )
     print(out)
     return 0
@@ -95,6 +96,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--height", type=int, default=720)
     p.add_argument("--models", default=None, help="comma-separated CAD model names")
     p.add_argument("--name", default=None, help="dive name (default from the seed)")
+    p.add_argument(
+        "--lens",
+        choices=["rov", "wide", "pinhole"],
+        default="rov",
+        help="rov: wide-angle, distorted (default); wide: no distortion; pinhole: 0.6-1.1 x width",
+    )
     p.set_defaults(func=_synth)
 
     p = sub.add_parser("make-cad", help="rebuild the CAD models and models.yaml")

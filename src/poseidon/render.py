@@ -188,6 +188,13 @@ class Renderer:
     def __exit__(self, *exc) -> None:
         self.close()
 
+    def resize(self, width: int, height: int) -> None:
+        """Render ``width`` x ``height`` images from now on (same context, same meshes)."""
+        if self._offscreen is None:
+            raise RuntimeError("renderer is closed")
+        self.width, self.height = int(width), int(height)
+        self._offscreen.viewport_width, self._offscreen.viewport_height = self.width, self.height
+
     def close(self) -> None:
         """Release the EGL context."""
         if self._offscreen is not None:

@@ -16,4 +16,5 @@ generate_dive(
     width=p["width"],
     height=p["height"],
     models=p.get("models"),
+    lens=p.get("lens", "rov"),
 )

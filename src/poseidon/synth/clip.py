@@ -2,7 +2,10 @@
 write frames/, gt_masks/, nav.csv and gt.json.
 
 Per frame the renderer makes flat albedo, normals, depth and masks, plus a depth map from the
-lamp for shadows; lighting, water, snow, sensor and HUD are applied in numpy.
+lamp for shadows; lighting, water and snow are applied in numpy on a pinhole canvas, which a
+distorting lens then warps into the frame (``lens.py``) before the sensor and the HUD.
+gt.json's ``K`` and ``camera`` are the frame's lens (``camera``: COLMAP's OPENCV model,
+OpenCV pixels); its masks are those of the distorted frames.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ import numpy as np
 from poseidon.render import Renderer
 from poseidon.synth.hud import Hud, hud_texts
 from poseidon.synth.layout import enu_to_latlon
+from poseidon.synth.lens import LensWarp
 from poseidon.synth.lighting import lamp_intrinsics, lamp_pose, lit_fraction, shade
 from poseidon.synth.scene import ObjectScene
 from poseidon.synth.water import (
@@ -59,18 +63,28 @@ class ClipWriter:
         yield
         self.timings[step] += time.perf_counter() - start
 
-    def frame(self, scene: ObjectScene, T_world2cam: np.ndarray, rng: np.random.Generator):
+    def frame(
+        self,
+        scene: ObjectScene,
+        T_world2cam: np.ndarray,
+        rng: np.random.Generator,
+        warp: LensWarp | None = None,
+    ):
         """Linear RGB of the scene and of marine snow (before exposure), the visible object
-        mask and the z-depth of one frame."""
-        spec, K, lamp, water = scene.spec, scene.K, scene.lamp, scene.water
-        rays = pixel_rays(K, spec.width, spec.height)
+        mask and the z-depth of one frame; through the lens's ``warp`` where it distorts."""
+        lamp, water = scene.lamp, scene.water
+        K, (width, height) = scene.K, (scene.spec.width, scene.spec.height)
+        if warp is not None:
+            K, (width, height) = warp.K_canvas, warp.size
+        self.renderer.resize(width, height)
+        rays = pixel_rays(K, width, height)
         ray_norm = np.linalg.norm(rays, axis=2)
         beam = beam_profile(rays, np.asarray(lamp.direction), 0.45)
         T_floor2cam = T_world2cam @ scene.T_floor2world
         poses = [T_floor2cam, T_floor2cam @ scene.T_obj2floor]
         meshes = [scene.floor.render_mesh, scene.coat]
         T_cam2lamp = lamp_pose(lamp)
-        K_lamp = lamp_intrinsics(lamp, spec.width, spec.height)
+        K_lamp = lamp_intrinsics(lamp, width, height)
         with self._timed("render"):
             out = self.renderer.render(meshes, poses, K, flat=True, normals=True)
             from_lamp = self.renderer.render(
@@ -89,9 +103,15 @@ class ClipWriter:
             cam_range = out.depth * ray_norm
             linear = through_water(radiance, lamp_dist, cam_range, beam, water)
         with self._timed("snow"):
-            count = int(rng.poisson(water.snow_per_frame))
+            area = width * height / (scene.spec.width * scene.spec.height)
+            count = int(rng.poisson(water.snow_per_frame * area))
             snow = marine_snow(rng, cam_range, beam, K[0, 0], water, count, lamp.intensity)
-        return linear, snow, out.masks[1], out.depth
+        mask, depth = out.masks[1], out.depth
+        if warp is not None:
+            with self._timed("lens"):
+                linear, snow = warp.warp(linear), warp.warp(snow)
+                mask, depth = warp.warp(mask, nearest=True), warp.warp(depth, nearest=True)
+        return linear, snow, mask, depth
 
     def write(self, scene: ObjectScene, folder: Path) -> None:
         """Write frames/, gt_masks/, nav.csv and gt.json of ``scene`` into ``folder``."""
@@ -101,9 +121,10 @@ class ClipWriter:
         rng = np.random.default_rng([spec.seed, 1])
         gain = None
         nav, frames = [], {}
+        warp = LensWarp(scene.lens) if scene.lens.distorts else None
         for k, T_world2cam in enumerate(scene.T_world2cam):
             stem = f"{k + 1:06d}"
-            linear, snow, mask, depth = self.frame(scene, T_world2cam, rng)
+            linear, snow, mask, depth = self.frame(scene, T_world2cam, rng, warp)
             with self._timed("sensor"):
                 if gain is None:
                     lit = linear[depth > 0].max(axis=1)
@@ -152,6 +173,7 @@ class ClipWriter:
             "oriented_height_m": round(scene.oriented_height_m, 10),
             "burial_ratio": round(scene.burial_ratio, 10),
             "K": _mat(scene.K),
+            "camera": scene.lens.camera(),
             "width": spec.width,
             "height": spec.height,
             "T_obj2floor": _mat(scene.T_obj2floor),

@@ -20,9 +20,10 @@ from poseidon.render import Renderer
 from poseidon.synth.clip import DIVE_DATE, FRAME_STEP_S, ClipWriter
 from poseidon.synth.hud import Hud
 from poseidon.synth.layout import place_objects
+from poseidon.synth.lens import LENSES
 from poseidon.synth.scene import DIFFICULTIES, ObjectSpec, build_scene, pick
 
-GENERATOR_VERSION = "1"
+GENERATOR_VERSION = "2"
 FRAMES_PER_CLIP = (30, 60)
 
 
@@ -34,10 +35,12 @@ def plan_dive(
     width: int = 1280,
     height: int = 720,
     models: Sequence[str] | None = None,
+    lens: str = "rov",
 ) -> list[ObjectSpec]:
-    """The objects of a dive: model, id, place, clip length and seed of each.
+    """The objects of a dive: model, id, place, clip length, seed and lens of each.
 
     Models are drawn from the difficulty's mix, or cycle through ``models`` in a drawn order.
+    ``lens`` is one of ``poseidon.synth.lens.LENSES``.
     """
     if difficulty not in DIFFICULTIES:
         raise ValueError(f"difficulty must be one of {', '.join(DIFFICULTIES)}, got {difficulty!r}")
@@ -45,6 +48,8 @@ def plan_dive(
         raise ValueError(f"n_objects must be at least 1, got {n_objects}")
     if n_frames is not None and n_frames < 2:
         raise ValueError(f"n_frames must be at least 2, got {n_frames}")
+    if lens not in LENSES:
+        raise ValueError(f"lens must be one of {', '.join(LENSES)}, got {lens!r}")
     rng = np.random.default_rng(seed)
     weights = DIFFICULTIES[difficulty].models
     # Given models take turns in a drawn order, so that each appears once there are enough.
@@ -69,6 +74,7 @@ def plan_dive(
                 depth_m=where["depth_m"],
                 cluster=where["cluster"],
                 start_s=start,
+                lens=lens,
             )
         )
         start += frames * FRAME_STEP_S + float(rng.uniform(300.0, 900.0))
@@ -97,16 +103,19 @@ def generate_dive(
     models: list[str] | None = None,
     name: str | None = None,
     registry: Mapping[str, CadModel] | None = None,
+    lens: str = "rov",
 ) -> Path:
     """Write a synthetic dive into ``out_dir`` (replacing an earlier synthetic dive there).
 
     Same arguments, same bytes. ``models`` restricts the CAD models drawn (default: the
     difficulty's mix); ``n_frames`` fixes the clip length (default: 30 to 60 frames drawn per
-    object); ``registry`` defaults to the repository's models.yaml. Returns ``out_dir``.
+    object); ``registry`` defaults to the repository's models.yaml; ``lens`` picks the cameras
+    (``rov``: wide-angle and distorted as the difficulty draws them; ``wide``: no distortion;
+    ``pinhole``: the first generator's cameras). Returns ``out_dir``.
     """
     out_dir = Path(out_dir)
     registry = load_registry() if registry is None else registry
-    specs = plan_dive(seed, n_objects, difficulty, n_frames, width, height, models)
+    specs = plan_dive(seed, n_objects, difficulty, n_frames, width, height, models, lens)
     unknown = sorted({s.model for s in specs} - set(registry))
     if unknown:
         raise ValueError(f"unknown CAD model(s) {', '.join(unknown)}; known: {', '.join(registry)}")
@@ -121,7 +130,12 @@ def generate_dive(
         "camera": None,
         "frame_step_s": FRAME_STEP_S,
         "dump_years": [1947, 1961],
-        "synthetic": {"seed": int(seed), "difficulty": difficulty, "generator": GENERATOR_VERSION},
+        "synthetic": {
+            "seed": int(seed),
+            "difficulty": difficulty,
+            "lens": lens,
+            "generator": GENERATOR_VERSION,
+        },
     }
     (out_dir / "dive.yaml").write_text(yaml.safe_dump(settings, sort_keys=False))
     hud = Hud(width, height)

@@ -17,6 +17,7 @@ from poseidon.cad import CadModel
 from poseidon.evaluate import burial_depth, burial_ratio, oriented_height
 from poseidon.render import Light
 from poseidon.synth.appearance import weather
+from poseidon.synth.lens import Lens, draw_lens
 from poseidon.synth.seafloor import Seafloor, make_seafloor
 from poseidon.synth.trajectory import FlyBy, flyby
 from poseidon.synth.water import Water, draw_water
@@ -37,7 +38,8 @@ TILT_DEG = {
 
 @dataclass(frozen=True)
 class Difficulty:
-    """What a difficulty level draws: models (weights), burial, coat, camera distance, slope."""
+    """What a difficulty level draws: models (weights), burial, coat, camera distance, slope,
+    and the lens (focal length as a multiple of the frame width, radial distortion k1)."""
 
     models: dict[str, float]
     burial_m: tuple[float, float]
@@ -49,6 +51,8 @@ class Difficulty:
     munitions: dict[str, float]
     rust: float
     fouling: float
+    focal_w: tuple[float, float]
+    k1: tuple[float, float]
 
 
 DIFFICULTIES = {
@@ -63,6 +67,8 @@ DIFFICULTIES = {
         munitions={"side": 0.7, "nose_tilted": 0.3},
         rust=0.45,
         fouling=0.3,
+        focal_w=(0.6, 1.1),
+        k1=(-0.1, 0.05),
     ),
     "normal": Difficulty(
         models={"barrel": 0.55, "depth_charge": 0.15, "mousetrap": 0.15, "smoke_float": 0.15},
@@ -75,6 +81,8 @@ DIFFICULTIES = {
         munitions={"side": 0.4, "nose_tilted": 0.3, "nose_down": 0.3},
         rust=0.6,
         fouling=0.5,
+        focal_w=(0.42, 1.1),
+        k1=(-0.3, 0.1),
     ),
     "hard": Difficulty(
         models={"depth_charge": 0.4, "mousetrap": 0.4, "barrel": 0.2},
@@ -87,6 +95,8 @@ DIFFICULTIES = {
         munitions={"side": 0.15, "nose_tilted": 0.3, "nose_down": 0.55},
         rust=0.8,
         fouling=0.8,
+        focal_w=(0.42, 1.1),
+        k1=(-0.3, 0.1),
     ),
 }
 
@@ -107,6 +117,7 @@ class ObjectSpec:
     depth_m: float
     cluster: str
     start_s: float
+    lens: str = "rov"
 
 
 @dataclass
@@ -126,6 +137,7 @@ class ObjectScene:
     burial_ratio: float
     encrustation_m: float
     K: np.ndarray
+    lens: Lens
     T_world2cam: list[np.ndarray]
     trajectory: FlyBy
     water: Water
@@ -192,6 +204,8 @@ def build_scene(spec: ObjectSpec, cad: CadModel) -> ObjectScene:
     coat = weather(clean, R, rng, encrustation, sediment, spec.model, d.rust, d.fouling)
 
     w, h = spec.width, spec.height
+    # The generator's first camera; drawn always so that the scene's later draws stay the same
+    # whatever the lens (which has a stream of its own, lens.py).
     f = rng.uniform(0.6, 1.1) * w
     K = np.array(
         [
@@ -200,6 +214,7 @@ def build_scene(spec: ObjectSpec, cad: CadModel) -> ObjectScene:
             [0.0, 0.0, 1.0],
         ]
     )
+    lens = draw_lens(np.random.default_rng([spec.seed, 3]), spec.lens, K, w, h, d.focal_w, d.k1)
     top = max(float(posed[:, 2].max()), 0.1)
     target = T_floor2world[:3, :3] @ np.array([0.0, 0.0, 0.45 * top])
     cams, fly = flyby(rng, target, spec.n_frames, d.distance_m)
@@ -226,7 +241,8 @@ def build_scene(spec: ObjectSpec, cad: CadModel) -> ObjectScene:
         oriented_height_m=oriented_height(clean.vertices, T_obj2floor),
         burial_ratio=burial_ratio(clean.vertices, T_obj2floor),
         encrustation_m=encrustation,
-        K=K,
+        K=lens.K,
+        lens=lens,
         T_world2cam=cams,
         trajectory=fly,
         water=water,
