@@ -5,17 +5,18 @@ from __future__ import annotations
 
 import shutil
 
+import cv2
 import numpy as np
 import pycolmap
 import pytest
 from scipy.spatial import cKDTree
 
-from poseidon import dense, sfm
+from poseidon import dense, sfm, undistort
 from poseidon.align import align_cameras, apply_sim3
 from poseidon.cad import load_registry
 from poseidon.cloud import depth_points, load_views, read_ply, surface_distance
-from poseidon.dense.base import SparseView
-from poseidon.dense.cpu_mvs import Rectified, merge_depths
+from poseidon.dense.base import SparseModel, SparseView
+from poseidon.dense.cpu_mvs import CpuMvs, Rectified, merge_depths
 from poseidon.io import read_json
 from poseidon.preprocess import preprocess_images
 from poseidon.render import Renderer
@@ -54,6 +55,96 @@ def test_rectified_pair_aligns_rows_and_gives_back_depth():
     np.testing.assert_allclose(z_rect, (X - a.center) @ rect.R[2], rtol=1e-9)
 
 
+PLANE_Z, TEX_PX_PER_M = 3.0, 400.0
+
+
+def plane_view(center, width=320, height=240, hfov_deg=100.0) -> SparseView:
+    """A view at ``center`` looking along +z (world) at the textured plane z = PLANE_Z."""
+    f = 0.5 * width / np.tan(np.deg2rad(hfov_deg) / 2)
+    K = np.array([[f, 0, (width - 1) / 2], [0, f, (height - 1) / 2], [0, 0, 1]])
+    center = np.asarray(center, float)
+    return SparseView("v", K, np.eye(3), -center, width, height, np.zeros(0, np.int64))
+
+
+def plane_image(view: SparseView, texture: np.ndarray) -> np.ndarray:
+    """What ``view`` sees of the plane z = PLANE_Z textured with ``texture`` (centred on the
+    optical axis of the origin, TEX_PX_PER_M pixels per meter): a plane-induced homography."""
+    half = texture.shape[0] / 2
+    tex_to_plane = np.array(
+        [[1 / TEX_PX_PER_M, 0, -half / TEX_PX_PER_M], [0, 1 / TEX_PX_PER_M, -half / TEX_PX_PER_M],
+         [0, 0, 1]]
+    )  # fmt: skip
+    M = np.column_stack([view.R[:, 0], view.R[:, 1], PLANE_Z * view.R[:, 2] + view.t])
+    H = view.K @ M @ tex_to_plane
+    return cv2.warpPerspective(texture, H, (view.width, view.height), flags=cv2.INTER_LINEAR)
+
+
+def plane_points(half_x: float, half_y: float) -> np.ndarray:
+    """Sparse points on the plane, a grid over [-half_x, half_x] x [-half_y, half_y]."""
+    x, y = np.meshgrid(np.linspace(-half_x, half_x, 11), np.linspace(-half_y, half_y, 9))
+    return np.column_stack([x.ravel(), y.ravel(), np.full(x.size, PLANE_Z)])
+
+
+@pytest.fixture(scope="module")
+def texture():
+    """10 x 10 m of noise in 4 cm cells, smooth enough not to alias in a 100 degree view."""
+    noise = np.random.default_rng(3).integers(0, 256, (250, 250), dtype=np.uint8)
+    return cv2.resize(noise, (4000, 4000), interpolation=cv2.INTER_CUBIC)
+
+
+def test_wide_angle_pair_with_corner_rays_facing_away_is_cropped_and_matched(texture):
+    """100 degree views moving sideways and forward: rectified as a whole their corner rays
+    lie 80 degrees off the rectified axis, so the pair is cropped to what both see; its rows
+    still align and its depth map is the plane's."""
+    a, b = plane_view([0.0, 0.0, 0.0]), plane_view([0.3, 0.0, 0.15])
+    xyz = plane_points(3.0, 2.2)  # what both see
+    assert Rectified(a, b, 4.0)._bounds(a) is None  # a corner ray points away
+    rect = Rectified(a, b, 4.0, xyz)
+    assert rect.ok, rect.why
+    assert all(np.isfinite(rect.cx[k]) and rect.size[k][0] > 0 for k in ("a", "b"))
+    rows = []
+    for key, v in (("a", a), ("b", b)):
+        uv = (xyz @ v.R.T + v.t) @ v.K.T
+        q = (uv / uv[:, 2:]) @ rect.homography(key).T
+        rows.append(q[:, :2] / q[:, 2:])
+    np.testing.assert_allclose(rows[0][:, 1], rows[1][:, 1], atol=1e-6)
+    conf = CpuMvs.default_conf
+    depth = dense.cpu_mvs.pair_depth(
+        rect, plane_image(a, texture), plane_image(b, texture), xyz, conf
+    )
+    valid = depth > 0
+    assert valid.mean() > 0.4, valid.mean()
+    assert np.median(np.abs(depth[valid] - PLANE_Z)) < 0.01 * PLANE_Z
+
+
+def test_dense_skips_a_pair_it_cannot_rectify_and_takes_the_next_partner(texture, capsys):
+    """The best-ranked partner moved along the optical axis (no rectification exists); the
+    view's depth map comes from the next one, and the skip is logged and recorded."""
+    views = [
+        plane_view([0.0, 0.0, 0.0], hfov_deg=60),
+        plane_view([0.0, 0.0, 0.5], hfov_deg=60),
+        plane_view([0.35, 0.0, 0.0], hfov_deg=60),
+    ]
+    xyz = plane_points(1.5, 1.1)
+    for i, v in enumerate(views):
+        views[i] = SparseView(f"{i:06d}.png", v.K, v.R, v.t, v.width, v.height, np.arange(len(xyz)))
+    model = SparseModel(views, xyz)
+    greys = [plane_image(v, texture) for v in views]
+    backend = CpuMvs({"pairs_per_view": 1})
+    depth = backend.view_depth(0, model, [1, 2], greys)
+    assert "pair 000000.png - 000001.png skipped: the views look along their baseline" in (
+        capsys.readouterr().err
+    )
+    assert backend.info["skipped_pairs"] == [
+        ["000000.png", "000001.png", "the views look along their baseline"]
+    ]
+    assert backend.info["pairs"] == 1
+    valid = depth > 0
+    assert valid.mean() > 0.5, valid.mean()
+    assert np.median(np.abs(depth[valid] - PLANE_Z)) < 0.01 * PLANE_Z
+    assert not backend.view_depth(0, model, [1], greys).any()  # nothing else: no depth
+
+
 def test_pair_depths_merge_by_majority_around_their_median():
     """Four pairs: one outlier is dropped and the rest averaged; two that disagree give
     nothing; a pixel only one pair saw keeps that depth; none saw it: 0."""
@@ -81,7 +172,9 @@ def test_backend_choice():
 def reconstruction(tmp_path_factory):
     """A 12-frame clip through sfm (the dive's true camera, to score dense alone) and dense."""
     root = tmp_path_factory.mktemp("dense")
-    dive = generate_dive(root / "dive", SEED, n_objects=1, n_frames=N_FRAMES, width=W, height=H)
+    dive = generate_dive(
+        root / "dive", SEED, n_objects=1, n_frames=N_FRAMES, width=W, height=H, lens="pinhole"
+    )
     obj = next(p for p in dive.iterdir() if p.is_dir())
     frames = root / "frames"
     frames.mkdir()
@@ -91,9 +184,17 @@ def reconstruction(tmp_path_factory):
     gt = read_json(obj / "gt.json")
     K = np.array(gt["K"])
     camera = {"model": "PINHOLE", "params": [K[0, 0], K[1, 1], K[0, 2], K[1, 2]]}
-    sfm.main({"num_threads": 2}, root / "images", root / "sfm", root / "cameras.json", camera)
+    sfm.main({"num_threads": 2}, root / "images", root / "sfm", root / "sfm.json", camera)
+    und = root / "undistorted"
+    undistort.run(
+        root / "sfm", root / "sfm.json", root / "images", und / "images", und / "sparse",
+        root / "cameras.json",
+    )  # fmt: skip
     conf = {"backend": "auto", "num_threads": 2}
-    dense.main(conf, root / "sfm", root / "images", root / "dense.ply")
+    dense.main(
+        conf, und / "sparse", und / "images", root / "cameras.json", root / "dense.ply",
+        root / "dense.json",
+    )  # fmt: skip
     return root, gt
 
 
@@ -101,7 +202,7 @@ def reconstruction(tmp_path_factory):
 def truth(reconstruction):
     """Dense points in the true floor frame, the true meshes, the visible object surface."""
     root, gt = reconstruction
-    spec = plan_dive(SEED, 1, "normal", N_FRAMES, W, H)[0]
+    spec = plan_dive(SEED, 1, "normal", N_FRAMES, W, H, lens="pinhole")[0]
     scene = build_scene(spec, load_registry()[spec.model])
     obj = scene.coat.copy().apply_transform(scene.T_obj2floor)
     views = load_views(root / "cameras.json")

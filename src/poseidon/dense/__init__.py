@@ -17,6 +17,7 @@ from poseidon.cloud import PointCloud, write_ply
 from poseidon.dense.base import DenseBackend
 from poseidon.dense.cpu_mvs import CpuMvs
 from poseidon.dense.patchmatch import PatchMatch
+from poseidon.io import read_json, upstream_status, write_json
 
 BACKENDS: dict[str, type[DenseBackend]] = {"patchmatch": PatchMatch, "cpu": CpuMvs}
 
@@ -47,24 +48,45 @@ def load_backend(conf: dict | None = None) -> DenseBackend:
     return cls({**conf.get(cls.name, {}), "num_threads": conf["num_threads"]})
 
 
-def main(conf: dict, sfm_dir: Path, image_dir: Path, output: Path) -> Path:
-    """Write the dense cloud of the sfm model (COLMAP frame) to ``output`` (PLY).
+def main(
+    conf: dict,
+    sfm_dir: Path,
+    image_dir: Path,
+    cameras_json: Path,
+    output: Path,
+    report_json: Path,
+) -> Path:
+    """Write the dense cloud of the (undistorted) sfm model, COLMAP frame, to ``output`` (PLY)
+    and what the backend did to ``report_json`` (dense.json). Returns ``report_json``.
 
-    Where the model cannot be densified (sfm failed, fewer than two views) the cloud is
-    empty, with the reason in a PLY comment and on stderr; the object's later stages then
-    report it failed instead of stopping the dive.
+    Where the model cannot be densified (sfm failed, fewer than two views, no pair that
+    rectifies) the cloud is empty and dense.json's ``status`` says why; the object's later
+    stages pass that on instead of stopping the dive.
     """
     backend = load_backend(conf)
     output = Path(output)
     output.parent.mkdir(parents=True, exist_ok=True)
-    try:
-        with tempfile.TemporaryDirectory(dir=output.parent, prefix=".dense-") as work:
-            cloud = backend.reconstruct(Path(sfm_dir), Path(image_dir), Path(work))
-    except (ValueError, RuntimeError) as exc:  # no sfm model, too few views, bad images
-        print(f"dense failed: {exc}", file=sys.stderr)
-        empty = PointCloud(np.zeros((0, 3), np.float32))
-        return write_ply(output, empty, [f"backend {backend.name}", f"status dense: {exc}"])
-    return write_ply(output, cloud, [f"backend {backend.name}", "frame colmap (unscaled)"])
+    status = upstream_status(read_json(cameras_json))
+    cloud = PointCloud(np.zeros((0, 3), np.float32))
+    if status == "ok":
+        try:
+            with tempfile.TemporaryDirectory(dir=output.parent, prefix=".dense-") as work:
+                cloud = backend.reconstruct(Path(sfm_dir), Path(image_dir), Path(work))
+        except (ValueError, RuntimeError) as exc:  # too few views, bad images
+            status = f"dense: {exc}"
+    if status == "ok" and len(cloud) == 0:
+        status = "dense: no depth passed the consistency check across views"
+    if status != "ok":
+        print(f"dense failed: {status}", file=sys.stderr)
+    write_ply(output, cloud, [f"backend {backend.name}", "frame colmap (unscaled)"])
+    report = {
+        "stage": "dense",
+        "status": status,
+        "backend": backend.name,
+        "n_points": len(cloud),
+        **backend.info,
+    }
+    return write_json(report_json, report)
 
 
 __all__ = [

@@ -83,6 +83,8 @@ class DenseBackend(ABC):
         if unknown:
             raise ValueError(f"dense.{self.name}: unknown option(s) {', '.join(unknown)}")
         self.conf = {**self.default_conf, **(conf or {})}
+        self.info: dict = {}
+        """What a run found worth recording (written to dense.json)."""
 
     @classmethod
     def unavailable(cls) -> str | None:

@@ -21,6 +21,7 @@ help.
 
 from __future__ import annotations
 
+import sys
 import warnings
 from pathlib import Path
 
@@ -49,7 +50,8 @@ def triangulation_angles(a: SparseView, b: SparseView, xyz: np.ndarray) -> np.nd
 
 
 def select_pairs(model: SparseModel, conf: dict) -> dict[int, list[int]]:
-    """Stereo partners of each view: angle in range, closest to the target, enough shared points."""
+    """Stereo partner candidates of each view, best first: angle in range, closest to the
+    target, enough shared points (a view uses the first ``pairs_per_view`` that rectify)."""
     sets = [set(v.point_idx.tolist()) for v in model.views]
     target = np.deg2rad(conf["pair_angle_deg"])
     lo, hi = np.deg2rad(conf["min_angle_deg"]), np.deg2rad(conf["max_angle_deg"])
@@ -63,7 +65,7 @@ def select_pairs(model: SparseModel, conf: dict) -> dict[int, list[int]]:
             angle = float(np.median(triangulation_angles(vi, vj, model.xyz[list(shared)])))
             if lo <= angle <= hi:
                 scored.append((abs(angle - target), j))
-        pairs[i] = [j for _, j in sorted(scored)[: conf["pairs_per_view"]]]
+        pairs[i] = [j for _, j in sorted(scored)]
     return pairs
 
 
@@ -79,19 +81,55 @@ def neighbours(model: SparseModel, count: int) -> dict[int, list[int]]:
 
 class Rectified:
     """A rectified pair (Fusiello): shared rotation ``R`` (world to rectified), focal ``f``,
-    per-view principal points; view b sits at +``baseline`` along the rectified x axis."""
+    per-view principal points; view b sits at +``baseline`` along the rectified x axis.
 
-    def __init__(self, a: SparseView, b: SparseView, max_growth: float):
+    Each rectified image holds its whole view. Where that cannot be (a wide-angle view whose
+    corner rays point away from the rectified image plane, or rectified images over
+    ``max_growth`` times a frame) it holds what the view sees within ``MAX_RAY_DEG`` of the
+    rectified axis, cropped to the span of the pair's shared sparse points ``xyz`` (with a
+    margin of ``margin`` times that span): the part both views see. ``ok`` is False, with
+    ``why``, where even that leaves nothing or too large an image.
+    """
+
+    MAX_RAY_DEG = 75.0
+
+    def __init__(
+        self,
+        a: SparseView,
+        b: SparseView,
+        max_growth: float,
+        xyz: np.ndarray | None = None,
+        margin: float = 0.25,
+    ):
         self.a, self.b = a, b
         x = b.center - a.center
         self.baseline = float(np.linalg.norm(x))
         x /= self.baseline
         y = np.cross(a.R[2] + b.R[2], x)
+        self.f = float(np.mean([a.K[0, 0], a.K[1, 1], b.K[0, 0], b.K[1, 1]]))
+        self.ok, self.why = True, ""
+        if np.linalg.norm(y) < 1e-6:
+            self.R = np.eye(3)
+            self._fail("the views look along their baseline")
+            return
         y /= np.linalg.norm(y)
         self.R = np.stack([x, y, np.cross(x, y)])
-        self.f = float(np.mean([a.K[0, 0], a.K[1, 1], b.K[0, 0], b.K[1, 1]]))
-        lo_a, hi_a = self._bounds(a)
-        lo_b, hi_b = self._bounds(b)
+        whole = [self._bounds(v) for v in (a, b)]
+        if all(bd is not None for bd in whole):
+            self._frame(*whole)
+            if self._growth() <= max_growth:
+                return
+        cropped = [self._bounds(v, xyz, margin) for v in (a, b)]
+        if any(bd is None for bd in cropped):
+            self._fail("no part of a view faces the rectified image plane")
+            return
+        self._frame(*cropped)
+        if self._growth() > max_growth:
+            self._fail(f"rectified images would be {self._growth():.1f} x a frame")
+
+    def _frame(self, bounds_a, bounds_b) -> None:
+        """Principal points and sizes of the rectified images of the two views' boxes."""
+        (lo_a, hi_a), (lo_b, hi_b) = bounds_a, bounds_b
         self.cy = -min(lo_a[1], lo_b[1])
         height = max(hi_a[1], hi_b[1]) + self.cy
         self.cx = {"a": -lo_a[0], "b": -lo_b[0]}
@@ -99,25 +137,52 @@ class Rectified:
             "a": (int(np.ceil(hi_a[0] - lo_a[0])) + 1, int(np.ceil(height)) + 1),
             "b": (int(np.ceil(hi_b[0] - lo_b[0])) + 1, int(np.ceil(height)) + 1),
         }
-        area = a.width * a.height
-        self.ok = all(w * h <= max_growth * area for w, h in self.size.values()) and all(
-            np.isfinite(v).all() for v in (lo_a, hi_a, lo_b, hi_b)
-        )
+
+    def _growth(self) -> float:
+        return max(w * h for w, h in self.size.values()) / (self.a.width * self.a.height)
+
+    def _fail(self, why: str) -> None:
+        self.ok, self.why = False, why
+        self.cx, self.cy, self.size = {"a": 0.0, "b": 0.0}, 0.0, {"a": (0, 0), "b": (0, 0)}
 
     def rotation(self, v: SparseView) -> np.ndarray:
         """Rotation from camera v to the rectified frame."""
         return self.R @ v.R.T
 
-    def _bounds(self, v: SparseView):
-        corners = np.array(
-            [[0, 0, 1], [v.width - 1, 0, 1], [0, v.height - 1, 1], [v.width - 1, v.height - 1, 1]],
-            float,
+    def _bounds(self, v: SparseView, xyz: np.ndarray | None = None, margin: float = 0.0):
+        """Rectified-plane box (lo, hi) of the view: of all its pixels (None if a ray points
+        away), or, given the shared points ``xyz``, of its pixels within ``MAX_RAY_DEG`` of the
+        rectified axis cropped to the points' span (None where nothing is left)."""
+        n = 32
+        border = np.concatenate(
+            [
+                np.column_stack([np.linspace(0, v.width - 1, n), np.full(n, edge)])
+                for edge in (0.0, v.height - 1.0)
+            ]
+            + [
+                np.column_stack([np.full(n, edge), np.linspace(0, v.height - 1, n)])
+                for edge in (0.0, v.width - 1.0)
+            ]
         )
-        rays = corners @ np.linalg.inv(v.K).T @ self.rotation(v).T
-        if np.any(rays[:, 2] <= 1e-3):
-            return np.full(2, np.nan), np.full(2, np.nan)
-        xy = self.f * rays[:, :2] / rays[:, 2:]
-        return xy.min(axis=0), xy.max(axis=0)
+        rays = np.column_stack([border, np.ones(len(border))]) @ np.linalg.inv(v.K).T
+        rays = rays @ self.rotation(v).T
+        rays /= np.linalg.norm(rays, axis=1, keepdims=True)
+        ahead = rays[:, 2] > np.cos(np.deg2rad(self.MAX_RAY_DEG))
+        if (xyz is None and not ahead.all()) or ahead.sum() < 3:
+            return None
+        xy = self.f * rays[ahead, :2] / rays[ahead, 2:]
+        lo, hi = xy.min(axis=0), xy.max(axis=0)
+        if xyz is not None and len(xyz):
+            cam = (xyz - v.center) @ self.R.T
+            cam = cam[cam[:, 2] > 0]
+            if len(cam):
+                pts = self.f * cam[:, :2] / cam[:, 2:]
+                p_lo, p_hi = pts.min(axis=0), pts.max(axis=0)
+                pad = margin * (p_hi - p_lo) + 16.0
+                lo, hi = np.maximum(lo, p_lo - pad), np.minimum(hi, p_hi + pad)
+        if np.any(hi - lo < 8):
+            return None
+        return lo, hi
 
     def homography(self, key: str) -> np.ndarray:
         """Pixel homography from view ``key`` ("a" or "b") to its rectified image."""
@@ -176,14 +241,16 @@ def pair_depth(
     h, w = grey_a.shape
     u, v = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
     q = cv2.perspectiveTransform(np.dstack([u, v]).reshape(-1, 1, 2), Ha).reshape(h, w, 2)
-    sampled = cv2.remap(disp, q[..., 0], q[..., 1], cv2.INTER_NEAREST, borderValue=np.nan)
     # Rays of view a in the rectified frame: the rectified depth over the ray's z is view a's z.
+    # Pixels whose ray points away from the rectified plane map to nothing.
     M = rect.rotation(rect.a) @ np.linalg.inv(rect.a.K)
     rays = np.einsum("hwj,kj->hwk", np.dstack([u, v, np.ones_like(u)]), M)
+    q[rays[..., 2] <= 1e-6] = -1.0
+    sampled = cv2.remap(disp, q[..., 0], q[..., 1], cv2.INTER_NEAREST, borderValue=np.nan)
     sampled -= rect.cx["a"] - rect.cx["b"]
     with np.errstate(divide="ignore", invalid="ignore"):
         depth = rect.f * rect.baseline / sampled / rays[..., 2]
-    depth[~np.isfinite(depth) | ~(sampled > 0)] = 0.0
+    depth[~np.isfinite(depth) | ~(sampled > 0) | (depth < 0)] = 0.0
     return depth.astype(np.float32)
 
 
@@ -338,20 +405,31 @@ class CpuMvs(DenseBackend):
         model = SparseModel(views, model.xyz)
         greys, colors = self._images(views, image_dir, scale)
         pairs = select_pairs(model, conf)
-        depths = []
-        for i, view in enumerate(views):
-            maps = []
-            for j in pairs[i]:
-                rect = Rectified(view, views[j], conf["max_rectified_growth"])
-                if not rect.ok:
-                    continue
-                shared = np.intersect1d(view.point_idx, views[j].point_idx)
-                d = pair_depth(rect, greys[i], greys[j], model.xyz[shared], conf)
-                if d is not None:
-                    maps.append(d)
-            depths.append(
-                merge_depths(maps, conf["depth_tol"])
-                if maps
-                else np.zeros((view.height, view.width), np.float32)
-            )
+        self.info = {"pairs": 0, "skipped_pairs": []}
+        depths = [self.view_depth(i, model, pairs[i], greys) for i in range(len(views))]
         return fuse(views, depths, colors, neighbours(model, conf["consistency_views"]), conf)
+
+    def view_depth(
+        self, i: int, model: SparseModel, candidates: list[int], greys: list[np.ndarray]
+    ) -> np.ndarray:
+        """Depth map of view ``i`` merged from its first ``pairs_per_view`` partners among
+        ``candidates`` that rectify and match; a pair that does not is skipped, and logged."""
+        conf, view = self.conf, model.views[i]
+        maps = []
+        for j in candidates:
+            if len(maps) == conf["pairs_per_view"]:
+                break
+            other = model.views[j]
+            xyz = model.xyz[np.intersect1d(view.point_idx, other.point_idx)]
+            rect = Rectified(view, other, conf["max_rectified_growth"], xyz)
+            d = pair_depth(rect, greys[i], greys[j], xyz, conf) if rect.ok else None
+            if d is None:
+                why = rect.why or "no disparity range the sparse points allow"
+                print(f"dense: pair {view.name} - {other.name} skipped: {why}", file=sys.stderr)
+                self.info.setdefault("skipped_pairs", []).append([view.name, other.name, why])
+                continue
+            maps.append(d)
+        self.info["pairs"] = self.info.get("pairs", 0) + len(maps)
+        if not maps:
+            return np.zeros((view.height, view.width), np.float32)
+        return merge_depths(maps, conf["depth_tol"])
