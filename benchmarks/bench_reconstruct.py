@@ -1,8 +1,10 @@
-"""Time and peak memory of sfm, dense and segment_cloud, and how sfm grows with the clip.
+"""Time and peak memory of sfm, undistort, dense and segment_cloud, and how sfm grows with the
+clip.
 
 One synthetic 80-frame 1280x720 clip (normal difficulty) is rendered and preprocessed; its first
-40 frames go through the three stages, and sfm also runs on the first 20 and all 80 frames.
-Each run is a fresh process, so its peak resident memory is its own.
+40 frames go through the four stages (segment_cloud on the true masks), and sfm also runs on
+the first 20 and all 80 frames. Each run is a fresh process, so its peak resident memory is its
+own.
 
     .venv/bin/python benchmarks/bench_reconstruct.py --threads 2
 """
@@ -13,28 +15,42 @@ import argparse
 import multiprocessing as mp
 import resource
 import shutil
+import sys
 import tempfile
 import time
 from pathlib import Path
 
-from poseidon import cloud, dense, sfm
+from poseidon import cloud, dense, sfm, undistort
 from poseidon.io import write_json
 from poseidon.preprocess import preprocess_images
 from poseidon.synth import generate_dive
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+from eval_reconstruct import true_masks  # noqa: E402
 
 
 def _run(stage: str, args: dict, queue) -> None:
     """Child process: run one stage, report wall time and peak RSS."""
     start = time.perf_counter()
+    out = args["out"]
+    und = out / "undistorted"
     if stage == "sfm":
-        sfm.main(args["conf"], args["images"], args["out"] / "sfm", args["out"] / "cameras.json")
+        sfm.main(args["conf"], args["images"], out / "sfm", out / "sfm.json")
+    elif stage == "undistort":
+        undistort.run(
+            out / "sfm", out / "sfm.json", args["images"], und / "images", und / "sparse",
+            out / "cameras.json", {"num_threads": args["conf"]["num_threads"]},
+        )  # fmt: skip
     elif stage == "dense":
-        dense.main(args["conf"], args["out"] / "sfm", args["images"], args["out"] / "dense.ply")
+        dense.main(
+            args["conf"], und / "sparse", und / "images", out / "cameras.json",
+            out / "dense.ply", out / "dense.json",
+        )  # fmt: skip
     else:
-        out = args["out"]
         cloud.main(
-            args["conf"], out / "dense.ply", out / "cameras.json", out / "masks.json",
-            args["masks"], out / "cloud_object.ply", out / "cloud_floor.ply",
+            args["conf"], out / "dense.ply", out / "dense.json", out / "cameras.json",
+            args["masks"], out / "gt_masks", out / "cloud_object.ply", out / "cloud_floor.ply",
             out / "cloud_segmentation.json",
         )  # fmt: skip
     wall = time.perf_counter() - start
@@ -88,11 +104,12 @@ def main() -> None:
         print(f"sfm {n} frames: {seconds:.1f} s, {mib:.0f} MiB", flush=True)
         if n != 40 or args.sfm_only:
             continue
-        seconds, mib = measure("dense", conf=conf, images=images, out=out)
-        rows.append({"stage": "dense", "frames": n, "seconds": seconds, "peak_mib": mib})
-        print(f"dense {n} frames: {seconds:.1f} s, {mib:.0f} MiB", flush=True)
-        write_json(out / "masks.json", {"missing": []})
-        seconds, mib = measure("segment_cloud", conf=conf, out=out, masks=obj / "gt_masks")
+        for stage in ("undistort", "dense"):
+            seconds, mib = measure(stage, conf=conf, images=images, out=out)
+            rows.append({"stage": stage, "frames": n, "seconds": seconds, "peak_mib": mib})
+            print(f"{stage} {n} frames: {seconds:.1f} s, {mib:.0f} MiB", flush=True)
+        masks = true_masks(obj, out / "cameras.json", out / "gt_masks")
+        seconds, mib = measure("segment_cloud", conf=conf, out=out, masks=masks)
         rows.append({"stage": "segment_cloud", "frames": n, "seconds": seconds, "peak_mib": mib})
         print(f"segment_cloud {n} frames: {seconds:.1f} s, {mib:.0f} MiB", flush=True)
     sfm_s = {r["frames"]: r["seconds"] for r in rows if r["stage"] == "sfm"}

@@ -33,15 +33,18 @@ import tempfile
 import time
 from pathlib import Path
 
+import cv2
 import numpy as np
 from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
 
-from poseidon import cloud, dense, sfm
+from poseidon import cloud, dense, sfm, undistort
 from poseidon.align import align_cameras, alignment_rms, sim3_matrix
 from poseidon.cad import load_registry
 from poseidon.io import read_json, write_json
 from poseidon.preprocess import preprocess_images
 from poseidon.render import Renderer
+from poseidon.sfm import colmap_camera
 from poseidon.synth import build_scene, generate_dive, plan_dive
 from poseidon.transforms import apply, invert
 
@@ -56,8 +59,58 @@ def seeds(text: str) -> list[int]:
     return out
 
 
+def ray_errors_px(camera: dict, gt: dict, step: int = 8) -> np.ndarray:
+    """Angle (as px at the true focal length) between the estimated and the true ray of every
+    ``step``-th pixel of the frame, once rotated onto each other. The true rays come from
+    OpenCV's model of gt.json's lens, the estimated ones from COLMAP's of the sfm camera; a
+    pixel the estimated lens cannot map back to a ray (its model folds over) is infinitely off.
+    """
+    cam = colmap_camera(camera)
+    w, h = camera["width"], camera["height"]
+    u, v = np.meshgrid(np.arange(0, w, step, float), np.arange(0, h, step, float))
+    uv = np.column_stack([u.ravel(), v.ravel()])
+    est = cam.cam_from_img(uv + 0.5)
+    K = np.asarray(gt["K"], float)
+    dist = np.asarray(gt.get("camera", {}).get("params", [0] * 8)[4:], float)
+    criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)
+    true = cv2.undistortPoints(uv.reshape(-1, 1, 2), K, dist, criteria=criteria).reshape(-1, 2)
+    a = np.column_stack([est, np.ones(len(est))])
+    b = np.column_stack([true, np.ones(len(true))])
+    a /= np.linalg.norm(a, axis=1, keepdims=True)
+    b /= np.linalg.norm(b, axis=1, keepdims=True)
+    ok = np.isfinite(a).all(axis=1)
+    R = Rotation.align_vectors(b[ok], a[ok])[0]
+    angle = np.full(len(a), np.inf)
+    angle[ok] = np.arccos(np.clip(np.sum(R.apply(a[ok]) * b[ok], axis=1), -1.0, 1.0))
+    return angle * K[0, 0]
+
+
+def lens_figures(camera: dict, gt: dict) -> dict:
+    """Focal, principal point and k1 errors of an estimated camera (sfm.json's ``camera``,
+    cameras.json's ``camera.raw``) against gt.json's lens, and its ray errors."""
+    cam = colmap_camera(camera)
+    K = np.asarray(gt["K"], float)
+    true_params = gt.get("camera", {}).get("params", [K[0, 0], K[1, 1], K[0, 2], K[1, 2], 0, 0])
+    k1_true = float(true_params[4]) if len(true_params) > 4 else 0.0
+    names = cam.params_info.split(", ")
+    k1_name = "k1" if "k1" in names else "k" if "k" in names else None
+    k1 = float(camera["params"][names.index(k1_name)]) if k1_name else 0.0
+    pp = np.array([cam.principal_point_x, cam.principal_point_y]) - 0.5
+    rays = ray_errors_px(camera, gt)
+    return {
+        "focal_err": float(cam.mean_focal_length() / K[0, 0] - 1.0),
+        "pp_err_px": float(np.hypot(*(pp - K[:2, 2]))),
+        "k1_true": k1_true,
+        "k1": k1,
+        "k1_err": k1 - k1_true,
+        "ray_med_px": float(np.median(rays)),
+        "ray_max_px": float(np.max(rays)),
+    }
+
+
 def visible_object(scene, gt: dict, stems: list[str], step: int = 4) -> np.ndarray:
-    """Points of the object surface seen in the frames (floor frame), from rendered depth."""
+    """Points of the object surface seen in the frames (floor frame), from rendered depth
+    (through the lens's pinhole K: what a barrel lens adds at the frame's edges is left out)."""
     K, w, h = np.array(gt["K"]), gt["width"], gt["height"]
     pts = []
     with Renderer(w, h) as renderer:
@@ -140,14 +193,17 @@ def score(work: Path, obj_dir: Path, scene, n_images: int) -> dict:
     T_ref = refine_on_scene(dense_pts, [obj_mesh, floor])
     fit = cloud_figures(apply(T_ref, dense_pts), apply(T_ref, obj_pts), obj_mesh, floor, seen)
     R_ref = T_ref[:3, :3] / np.cbrt(np.linalg.det(T_ref[:3, :3]))
-    pp_err = np.hypot(K[0, 2] - gt["K"][0][2], K[1, 2] - gt["K"][1][2])
+    lens = lens_figures(cams["camera"]["raw"], gt)
     return {
         "model": gt["cad_model"],
         "frames": n_images,
         "registered": len(stems) / n_images,
         "cam_rms": alignment_rms(T_est[:, :3, 3], T_true[:, :3, 3]) / distance,
         "focal_err": abs(K[0, 0] / gt["K"][0][0] - 1.0),
-        "pp_err_deg": float(np.degrees(np.arctan(pp_err / K[0, 0]))),
+        "pp_err_deg": float(np.degrees(np.arctan(lens["pp_err_px"] / K[0, 0]))),
+        "k1_err": lens["k1_err"],
+        "ray_med_px": lens["ray_med_px"],
+        "ray_max_px": lens["ray_max_px"],
         "reproj_px": cams["reprojection_error_px"],
         "n_sparse": cams["n_points3D"],
         "n_dense": len(dense_pts),
@@ -164,31 +220,67 @@ def score(work: Path, obj_dir: Path, scene, n_images: int) -> dict:
     }
 
 
+def reconstruct(work: Path, threads: int) -> dict:
+    """sfm, undistort and dense of ``work/images`` into ``work``, as the workflow runs them;
+    the seconds each took."""
+    times = {}
+    und = work / "undistorted"
+    t = time.perf_counter()
+    sfm.main({"num_threads": threads}, work / "images", work / "sfm", work / "sfm.json")
+    times["sfm_s"] = time.perf_counter() - t
+    t = time.perf_counter()
+    undistort.run(
+        work / "sfm", work / "sfm.json", work / "images", und / "images", und / "sparse",
+        work / "cameras.json", {"num_threads": threads},
+    )  # fmt: skip
+    times["undistort_s"] = time.perf_counter() - t
+    t = time.perf_counter()
+    dense.main(
+        {"num_threads": threads}, und / "sparse", und / "images", work / "cameras.json",
+        work / "dense.ply", work / "dense.json",
+    )  # fmt: skip
+    times["dense_s"] = time.perf_counter() - t
+    return times
+
+
+def true_masks(obj_dir: Path, cameras_json: Path, out_dir: Path) -> Path:
+    """The true visible masks, undistorted like the frames, as a segment stage's masks.json
+    and masks/ in ``out_dir``."""
+    camera = read_json(cameras_json).get("camera") or {}
+    out_dir.mkdir(parents=True, exist_ok=True)
+    frames = {}
+    for path in sorted((obj_dir / "gt_masks").glob("*.png")):
+        mask = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE) > 0
+        if camera:
+            mask = undistort.undistort_mask(mask, camera)
+        cv2.imwrite(str(out_dir / path.name), mask.astype(np.uint8) * 255)
+        frames[path.stem] = {"mask": path.name}
+    return write_json(
+        out_dir.parent / "masks.json", {"status": "ok", "frames": frames, "missing": []}
+    )
+
+
 def run_seed(seed: int, root: Path, args, registry) -> dict:
     work = root / f"seed{seed}"
     if work.exists():
         shutil.rmtree(work)
     dive = generate_dive(
         work / "dive", seed, n_objects=1, difficulty=args.difficulty, n_frames=args.frames,
-        width=args.width, height=args.height,
+        width=args.width, height=args.height, lens=args.lens,
     )  # fmt: skip
-    spec = plan_dive(seed, 1, args.difficulty, args.frames, args.width, args.height)[0]
+    spec = plan_dive(
+        seed, 1, args.difficulty, args.frames, args.width, args.height, lens=args.lens
+    )[0]
     scene = build_scene(spec, registry[spec.model])
     obj_dir = dive / spec.object_id
     preprocess_images(obj_dir / "frames", work / "images", dive / "overlay.png")
     n_images = len(list((work / "images").iterdir()))
-    times = {}
-    t = time.perf_counter()
-    sfm.main({"num_threads": args.threads}, work / "images", work / "sfm", work / "cameras.json")
-    times["sfm_s"] = time.perf_counter() - t
-    t = time.perf_counter()
-    dense.main({"num_threads": args.threads}, work / "sfm", work / "images", work / "dense.ply")
-    times["dense_s"] = time.perf_counter() - t
-    write_json(work / "masks.json", {"missing": []})
+    times = reconstruct(work, args.threads)
+    masks = true_masks(obj_dir, work / "cameras.json", work / "gt_masks")
     t = time.perf_counter()
     cloud.main(
-        {"num_threads": args.threads}, work / "dense.ply", work / "cameras.json",
-        work / "masks.json", obj_dir / "gt_masks", work / "cloud_object.ply",
+        {"num_threads": args.threads}, work / "dense.ply", work / "dense.json",
+        work / "cameras.json", masks, work / "gt_masks", work / "cloud_object.ply",
         work / "cloud_floor.ply", work / "cloud_segmentation.json",
     )  # fmt: skip
     times["segment_s"] = time.perf_counter() - t
@@ -241,6 +333,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", default="0-9")
     parser.add_argument("--difficulty", default="normal")
+    parser.add_argument("--lens", default="rov", help="rov, wide or pinhole (poseidon synth)")
     parser.add_argument("--frames", type=int, default=None, help="default: 30 to 60 drawn")
     parser.add_argument("--width", type=int, default=1280)
     parser.add_argument("--height", type=int, default=720)

@@ -98,24 +98,31 @@ def gt_reconstruction(obj_dir: Path, spec, out_dir: Path, rng: np.random.Generat
 
 
 def workflow_reconstruction(obj_dir: Path, out_dir: Path):
-    """cameras.json and dense.ply from the workflow's preprocess, sfm and dense stages."""
-    from poseidon import dense, sfm
+    """cameras.json and dense.ply from the workflow's preprocess, sfm, undistort and dense
+    stages."""
+    from eval_reconstruct import reconstruct
+
     from poseidon.preprocess import preprocess_images
 
-    images = out_dir / "images"
-    preprocess_images(obj_dir / "frames", images, obj_dir.parent / "overlay.png")
-    sfm.main({}, images, out_dir / "sfm", out_dir / "cameras.json")
-    return out_dir / "cameras.json", dense.main({}, out_dir / "sfm", images, out_dir / "dense.ply")
+    preprocess_images(obj_dir / "frames", out_dir / "images", obj_dir.parent / "overlay.png")
+    reconstruct(out_dir, threads=-1)
+    return out_dir / "cameras.json", out_dir / "dense.ply"
 
 
-def score_object(obj_dir: Path, masks_dir: Path, report: Path) -> dict:
+def score_object(obj_dir: Path, masks_dir: Path, report: Path, cameras: Path | None = None) -> dict:
     """Dice over frames with a non-empty true mask: ``dice`` counting a frame without a mask
     as 0, ``dice_masked`` over the frames with one (the paper's figure, "of the images where
-    the object was detected"), and how many frames were masked."""
+    the object was detected"), and how many frames were masked. The true masks are undistorted
+    like the frames were (``cameras``: the cameras.json the masks were made against)."""
+    from poseidon.undistort import undistort_mask
+
     rows = read_json(report)["frames"]
+    camera = (read_json(cameras).get("camera") or {}) if cameras else {}
     scores, masked = [], []
     for gt_path in sorted((obj_dir / "gt_masks").iterdir()):
         truth = cv2.imread(str(gt_path), cv2.IMREAD_GRAYSCALE) > 0
+        if camera:
+            truth = undistort_mask(truth, camera)
         if not truth.any():
             continue
         row = rows.get(gt_path.stem, {})
@@ -135,10 +142,10 @@ def score_object(obj_dir: Path, masks_dir: Path, report: Path) -> dict:
 def evaluate_seed(seed: int, args, work: Path) -> list[dict]:
     """One row per cloud (gt, workflow) of one synthetic dive."""
     dive = work / f"{args.difficulty}-{seed}"
-    generate_dive(dive, seed, 1, args.difficulty, args.frames, args.width, args.height)
-    spec = plan_dive(seed, 1, args.difficulty, args.frames, args.width, args.height)[0]
+    size = (args.frames, args.width, args.height)
+    generate_dive(dive, seed, 1, args.difficulty, *size, lens=args.lens)
+    spec = plan_dive(seed, 1, args.difficulty, *size, lens=args.lens)[0]
     obj_dir = dive / spec.object_id
-    images = {p.stem: p for p in sorted((obj_dir / "frames").iterdir())}
     rows = []
     for cloud in ("gt", "workflow") if args.cloud == "both" else (args.cloud,):
         row = {"seed": seed, "model": spec.model, "cloud": cloud}
@@ -148,12 +155,16 @@ def evaluate_seed(seed: int, args, work: Path) -> list[dict]:
             if cloud == "gt":
                 rng = np.random.default_rng(seed)
                 cameras, dense = gt_reconstruction(obj_dir, spec, rec, rng)
+                frames = obj_dir / "frames"
             else:
                 cameras, dense = workflow_reconstruction(obj_dir, rec)
+                frames = rec / "undistorted" / "images"
+            images = {p.stem: p for p in sorted(frames.iterdir())}
             inputs = SegmentInputs(images=images, cameras=cameras, dense=dense)
             report = main({"backend": "geometric"}, inputs, rec / "masks", rec / "masks.json")
-            row.update(score_object(obj_dir, rec / "masks", report))
+            row.update(score_object(obj_dir, rec / "masks", report, cameras))
         except (RuntimeError, ValueError) as exc:  # no reconstruction, or nothing found in it
+            images = list((obj_dir / "frames").iterdir())
             row.update(dice=0.0, dice_masked=None, frames=len(images), masked=0, error=str(exc))
         rows.append(row)
     shutil.rmtree(dive)
@@ -181,6 +192,9 @@ def run(argv: list[str] | None = None) -> int:
     parser.add_argument("--difficulty", choices=["easy", "normal", "hard"], default="normal")
     parser.add_argument("--seeds", default="0-9", help="e.g. 0-9 or 1,4,7")
     parser.add_argument("--cloud", choices=["gt", "workflow", "both"], default="both")
+    parser.add_argument(
+        "--lens", default="pinhole", help="rov, wide or pinhole; the gt cloud needs pinhole"
+    )
     parser.add_argument("--frames", type=int, default=24)
     parser.add_argument("--width", type=int, default=480)
     parser.add_argument("--height", type=int, default=270)

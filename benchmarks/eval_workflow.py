@@ -54,15 +54,21 @@ def workflow_config(args, dives: list[Path]) -> dict:
     }
 
 
+def dive_name(args, seed: int) -> str:
+    """eval-<difficulty>-s<seed>, with the lens named where it is not the default (rov)."""
+    lens = "" if args.lens == "rov" else f"-{args.lens}"
+    return f"eval-{args.difficulty}{lens}-s{seed}"
+
+
 def generate(args) -> list[Path]:
     dives = []
     for seed in parse_seeds(args.seeds):
-        name = f"eval-{args.difficulty}-s{seed}"
+        name = dive_name(args, seed)
         out = args.work / "dives" / name
         if not (out / "dive.yaml").exists():
             generate_dive(
                 out, seed, args.objects, args.difficulty, args.frames, args.width, args.height,
-                name=name,
+                name=name, lens=args.lens,
             )  # fmt: skip
         dives.append(out)
     return dives
@@ -116,7 +122,8 @@ def score_object(args, dive: Path, spec, registry, conf) -> dict:
     burial = read_json(res / "burial.json") if (res / "burial.json").exists() else {}
     row["status"] = burial.get("status", "no burial.json")
     if (res / "masks.json").exists():
-        row["dice"] = score_masks(dive_obj, res / "masks", res / "masks.json")["dice"]
+        masks = score_masks(dive_obj, res / "masks", res / "masks.json", res / "cameras.json")
+        row["dice"] = masks["dice"]
     if (res / "cloud_object.ply").exists():
         scene = build_scene(spec, registry[spec.model])
         n_images = len(list((res / "images").glob("*.png")))  # not .snakemake_timestamp
@@ -153,6 +160,11 @@ def report(rows: list[dict]) -> dict:
         "registered_90": count("registered", lambda v: v >= 0.9),
         "cam_rms_below_1pct": count("cam_rms", lambda v: v < 0.01),
         "focal_within_2pct": count("focal_err", lambda v: v < 0.02),
+        "focal_within_1pct": count("focal_err", lambda v: v <= 0.01),
+        "mean_focal_err": mean(rows, "focal_err"),
+        "mean_abs_k1_err": mean([{"k": abs(r["k1_err"])} for r in rows if "k1_err" in r], "k"),
+        "mean_ray_med_px": mean(rows, "ray_med_px"),
+        "max_ray_max_px": max((r["ray_max_px"] for r in rows if "ray_max_px" in r), default=None),
         "reproj_below_1px": count("reproj_px", lambda v: v < 1.0),
         "dense_ratio_20": count("dense_ratio", lambda v: v >= 20),
         "dense_med_below_1pct": count("dense_med", lambda v: v < 0.01),
@@ -177,7 +189,8 @@ def report(rows: list[dict]) -> dict:
 
 
 COLUMNS = [
-    "dive", "object", "model", "status", "registered", "cam_rms", "focal_err", "reproj_px",
+    "dive", "object", "model", "status", "registered", "cam_rms", "focal_err", "k1_err",
+    "ray_max_px", "reproj_px",
     "dense_ratio", "dense_med", "coverage", "precision", "recall", "precision_cam", "refine_deg",
     "dice", "depth_err_m",
     "noicp_depth_err_m", "ratio_err", "ar_mssd", "noicp_ar_mssd", "mono_ar_mssd",
@@ -194,6 +207,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", default="0-9")
     parser.add_argument("--difficulty", default="normal")
+    parser.add_argument(
+        "--lens", default="rov", help="rov (wide-angle, distorted), wide or pinhole"
+    )
     parser.add_argument("--objects", type=int, default=2, help="objects per dive")
     parser.add_argument("--frames", type=int, default=30)
     parser.add_argument("--width", type=int, default=960)
@@ -216,13 +232,17 @@ def main() -> None:
     rows = []
     print("\t".join(COLUMNS))
     for seed, dive in zip(parse_seeds(args.seeds), dives, strict=True):
-        specs = plan_dive(seed, args.objects, args.difficulty, args.frames, args.width, args.height)
+        specs = plan_dive(
+            seed, args.objects, args.difficulty, args.frames, args.width, args.height,
+            lens=args.lens,
+        )  # fmt: skip
         for spec in specs:
             rows.append(score_object(args, dive, spec, registry, conf))
             print("\t".join(fmt(rows[-1].get(c)) for c in COLUMNS), flush=True)
     summary = report(rows)
     print(json.dumps(summary, indent=1))
-    write_json(args.json or args.work / f"eval-{args.difficulty}.json", {"rows": rows, **summary})
+    out = args.json or args.work / f"{dive_name(args, 0).rsplit('-s', 1)[0]}.json"
+    write_json(out, {"rows": rows, **summary})
 
 
 if __name__ == "__main__":

@@ -33,15 +33,23 @@ preprocess:
 
 # --- sfm: COLMAP structure-from-motion (paper 3.7) ---
 sfm:
-  # Camera model when dive.yaml gives no `camera`: SIMPLE_PINHOLE (one focal length) or
-  # PINHOLE (fx, fy). A known camera is held fixed.
-  camera_model: SIMPLE_PINHOLE
+  # Camera model when dive.yaml gives no `camera` (COLMAP's names): RADIAL (one focal length,
+  # radial distortion k1 and k2), SIMPLE_RADIAL (k1 only), OPENCV (fx, fy, k1, k2, p1, p2),
+  # FULL_OPENCV, OPENCV_FISHEYE, or the distortion-free SIMPLE_PINHOLE and PINHOLE. ROV
+  # cameras behind flat or dome ports distort; a known camera is held fixed.
+  camera_model: RADIAL
   # Refine the principal point (cx, cy) in a final bundle adjustment ...
   refine_principal_point: true
   # ... when at least this many frames are registered (short clips do not constrain it).
   principal_point_min_frames: 20
-  # First guess of the focal length, as a multiple of the larger image side.
-  focal_length_factor: 1.2
+  # First guess of the focal length, as a multiple of the larger image side. ROV cameras are
+  # wide-angle (HFOV 80-110 degrees: 0.35-0.6 x the width), far from COLMAP's 1.2 for photos.
+  focal_length_factor: 0.7
+  # Where mapping from that guess registers fewer than retry_below of the frames, it starts
+  # again from each of these guesses, and the model with the most frames is kept (a
+  # wide-angle lens with strong distortion can lose the mapper when the guess is far off).
+  retry_focal_factors: [0.5, 0.8, 1.6]
+  retry_below: 0.8
   # SIFT features kept per frame (more: slower matching, sometimes more frames registered).
   max_num_features: 4096
   # SIFT detection threshold; below COLMAP's 0.0067 for dark, flat deep-sea footage.
@@ -63,6 +71,13 @@ sfm:
   min_num_inliers: 15
   # Random seed of RANSAC and the mapper (COLMAP's threads still make runs differ slightly).
   seed: 0
+
+# --- undistort: the lens taken out of the frames, once, after sfm ---
+# Every later stage reads the undistorted frames and the pinhole K of cameras.json.
+undistort:
+  # A lens that moves no pixel by more than this (px) keeps its frames as they are (linked,
+  # not resampled).
+  max_shift_px: 0.25
 
 # --- dense: dense point cloud (paper 3.7) ---
 dense:
@@ -357,3 +372,7 @@ sample_dive:
   height: 540
   # CAD models to draw from (null: all of the registry).
   models: [barrel, depth_charge]
+  # Cameras: rov (wide-angle, 0.42-1.1 x the width, with radial distortion, as the difficulty
+  # draws them), wide (the same focal lengths, no distortion) or pinhole (0.6-1.1 x the width,
+  # no distortion: the dives made before lenses were drawn).
+  lens: rov

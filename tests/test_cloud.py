@@ -145,6 +145,7 @@ def test_main_writes_both_clouds_and_counts(tmp_path, true_scene):
         for s, v in views.items()
     }
     write_json(tmp_path / "cameras.json", {"units": "unscaled", "frames": frames, "failed": []})
+    write_json(tmp_path / "dense.json", {"stage": "dense", "status": "ok"})
     (tmp_path / "masks").mkdir()
     for s in stems:
         cv2.imwrite(str(tmp_path / "masks" / f"{s}.png"), masks[s].astype(np.uint8) * 255)
@@ -154,6 +155,7 @@ def test_main_writes_both_clouds_and_counts(tmp_path, true_scene):
     out = main(
         {},
         tmp_path / "dense.ply",
+        tmp_path / "dense.json",
         tmp_path / "cameras.json",
         tmp_path / "masks.json",
         tmp_path / "masks",

@@ -31,6 +31,7 @@ BEFORE_BURIAL = {
     "scale",
     "refine_pose",
     "sfm",
+    "undistort",
     "dense",
     "segment",
     "segment_cloud",
@@ -104,7 +105,7 @@ def survey_dive(tmp_path: Path) -> tuple[Path, Path]:
     )
     folder = results / "d1" / "barrel_01"
     object_results(folder, depth=0.25, n_frames=5, size=(160, 120))
-    for img in sorted((folder / "images").iterdir()):
+    for img in sorted((folder / "undistorted" / "images").iterdir()):
         cv2.imwrite(str(dive / "barrel_01" / "frames" / img.name), cv2.imread(str(img)))
     shutil.move(folder / "gt.json", dive / "barrel_01" / "gt.json")
     # scale and what follows are the workflow's to make

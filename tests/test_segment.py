@@ -333,7 +333,9 @@ def jobs(proc: subprocess.CompletedProcess) -> set[str]:
 def test_dag_follows_the_backend(tmp_path):
     provided = dry_run(tmp_path / "a", {"backend": "provided"})
     assert provided.returncode == 0, provided.stderr
-    assert {"preprocess", "segment"} <= jobs(provided) and "dense" not in jobs(provided)
+    # Every backend works on the undistorted frames; only the geometric one needs the cloud.
+    assert {"preprocess", "sfm", "undistort", "segment"} <= jobs(provided)
+    assert "dense" not in jobs(provided)
     geometric = dry_run(tmp_path / "b", {"overrides": {"d1/o1": {"backend": "geometric"}}})
     assert geometric.returncode == 0, geometric.stderr
     assert {"sfm", "dense", "segment"} <= jobs(geometric)

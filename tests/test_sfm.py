@@ -1,4 +1,5 @@
-"""Structure-from-motion on a short synthetic clip, scored against its true cameras."""
+"""Structure-from-motion on a short synthetic clip (a distortion-free lens: see
+test_undistort.py for wide-angle, distorted ones), scored against its true cameras."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import numpy as np
 import pycolmap
 import pytest
 
-from poseidon import cloud, dense, segment, sfm
+from poseidon import cloud, dense, segment, sfm, undistort
 from poseidon.align import align_cameras, alignment_rms, sim3_matrix, umeyama
 from poseidon.cloud import read_ply
 from poseidon.io import read_json
@@ -26,7 +27,9 @@ CLIP = slice(5, 19)
 def clip(tmp_path_factory):
     """Preprocessed frames of the clip and its ground truth."""
     root = tmp_path_factory.mktemp("sfm")
-    dive = generate_dive(root / "dive", SEED, n_objects=1, n_frames=N_FRAMES, width=W, height=H)
+    dive = generate_dive(
+        root / "dive", SEED, n_objects=1, n_frames=N_FRAMES, width=W, height=H, lens="pinhole"
+    )
     obj = next(p for p in dive.iterdir() if p.is_dir())
     frames = root / "frames"
     frames.mkdir()
@@ -54,8 +57,8 @@ def score(cameras: dict, gt: dict) -> dict:
 
 @pytest.fixture(scope="module")
 def estimated(clip, tmp_path_factory):
-    """Unknown intrinsics; the principal point stays at the centre (a short clip does not
-    constrain it)."""
+    """Unknown intrinsics (the default model, with radial distortion); the principal point
+    stays at the centre (a short clip does not constrain it)."""
     images, _ = clip
     out = tmp_path_factory.mktemp("estimated")
     conf = {"refine_principal_point": False, "num_threads": 2}
@@ -71,6 +74,10 @@ def test_unknown_intrinsics_recover_cameras_and_focal(clip, estimated):
     assert s["rms"] < 0.01, s
     assert abs(s["focal"]) < 0.05, s  # the initial guess, 1.2 x 480 px, is 54 % off
     assert cameras["reprojection_error_px"] < 1.0
+    # A distortion-free lens: what radial distortion sfm finds moves no pixel by a pixel.
+    camera = sfm.colmap_camera(cameras["camera"])
+    assert camera.model.name == "RADIAL"
+    assert undistort.lens_shift_px(camera) < 1.0, camera
     assert cameras["units"] == "unscaled" and cameras["n_points3D"] > 200
     frame = next(iter(cameras["frames"].values()))
     assert (frame["width"], frame["height"]) == (W, H)
@@ -100,7 +107,8 @@ def test_known_camera_is_kept_and_a_bad_frame_is_listed_as_failed(clip, tmp_path
     cv2.imwrite(str(local / "000099.png"), noise)
     K = np.array(gt["K"])
     crop = [10, 20, 10 + W, 20 + H]
-    camera = {"model": "PINHOLE", "params": [K[0, 0], K[1, 1], K[0, 2] + 10, K[1, 2] + 20]}
+    params = [K[0, 0], K[1, 1], K[0, 2] + 10, K[1, 2] + 20, 0.0, 0.0, 0.0, 0.0]
+    camera = {"model": "OPENCV", "params": params}
     out = sfm.main(
         {"num_threads": 2}, local, tmp_path / "sfm", tmp_path / "cameras.json", camera, crop
     )
@@ -108,6 +116,8 @@ def test_known_camera_is_kept_and_a_bad_frame_is_listed_as_failed(clip, tmp_path
     assert "000099" in cameras["failed"]
     s = score({**cameras, "failed": []}, gt)
     np.testing.assert_allclose(s["K"], K, atol=1e-6)
+    assert cameras["camera"]["model"] == "OPENCV"
+    np.testing.assert_allclose(cameras["camera"]["params"][4:], 0.0)
     assert s["rms"] < 0.01, s
     assert out == tmp_path / "sfm"
 
@@ -125,8 +135,14 @@ def test_matching_mode_and_camera_checks():
     ] == [500.0, 300.5, 230.5]
     with pytest.raises(ValueError, match="takes 4 numbers"):
         sfm.known_camera({"model": "PINHOLE", "params": [500, 320, 240]})
-    with pytest.raises(ValueError, match="camera.model"):
+    with pytest.raises(ValueError, match="takes 8 numbers"):
         sfm.known_camera({"model": "OPENCV", "params": [1, 2, 3, 4]})
+    with pytest.raises(ValueError, match="camera.model"):
+        sfm.known_camera({"model": "KANNALA", "params": [1, 2, 3, 4]})
+    opencv = {"model": "OPENCV", "params": [500, 510, 320, 240, -0.2, 0.05, 0.001, 0.0]}
+    assert sfm.known_camera(opencv, [20, 10, 0, 0])[1] == [
+        500.0, 510.0, 300.5, 230.5, -0.2, 0.05, 0.001, 0.0
+    ]  # fmt: skip
 
 
 def test_clip_without_overlap_fails_the_object_and_later_stages_pass_it_on(tmp_path):
@@ -135,25 +151,42 @@ def test_clip_without_overlap_fails_the_object_and_later_stages_pass_it_on(tmp_p
     rng = np.random.default_rng(1)
     for k in range(3):
         cv2.imwrite(str(images / f"{k:06d}.png"), rng.integers(0, 256, (120, 160, 3), np.uint8))
-    sfm.main({"num_threads": 1}, images, tmp_path / "sfm", tmp_path / "cameras.json")
+    sfm.main({"num_threads": 1}, images, tmp_path / "sfm", tmp_path / "sfm.json")
+    report = read_json(tmp_path / "sfm.json")
+    assert report["status"].startswith("sfm: ") and "registered no image pair" in report["status"]
+    assert report["frames"] == {} and report["failed"] == ["000000", "000001", "000002"]
+    und = tmp_path / "undistorted"
+    undistort.run(
+        tmp_path / "sfm", tmp_path / "sfm.json", images, und / "images", und / "sparse",
+        tmp_path / "cameras.json",
+    )  # fmt: skip
     cams = read_json(tmp_path / "cameras.json")
-    assert cams["status"].startswith("sfm: ") and "registered no image pair" in cams["status"]
-    assert cams["frames"] == {} and cams["failed"] == ["000000", "000001", "000002"]
-    cloud_path = dense.main({"backend": "cpu"}, tmp_path / "sfm", images, tmp_path / "dense.ply")
-    assert len(read_ply(cloud_path)) == 0
-    report = segment.main(
+    assert cams["status"] == report["status"] and cams["frames"] == {}
+    assert sorted(p.name for p in (und / "images").iterdir()) == sorted(
+        p.name for p in images.iterdir()
+    )  # kept as they are, for the QA pictures
+    dense_json = dense.main(
+        {"backend": "cpu"}, und / "sparse", und / "images", tmp_path / "cameras.json",
+        tmp_path / "dense.ply", tmp_path / "dense.json",
+    )  # fmt: skip
+    assert read_json(dense_json)["status"] == cams["status"]
+    assert len(read_ply(tmp_path / "dense.ply")) == 0
+    masks_json = segment.main(
         {"backend": "geometric"},
         segment.SegmentInputs.from_files(
-            images, cameras=tmp_path / "cameras.json", dense=cloud_path
+            images,
+            cameras=tmp_path / "cameras.json",
+            dense=tmp_path / "dense.ply",
+            dense_report=dense_json,
         ),
         tmp_path / "masks",
         tmp_path / "masks.json",
     )
-    masks = read_json(report)
+    masks = read_json(masks_json)
     assert masks["status"] == cams["status"] and masks["n_masks"] == 0
     split = cloud.main(
-        {}, cloud_path, tmp_path / "cameras.json", report, tmp_path / "masks",
-        tmp_path / "obj.ply", tmp_path / "floor.ply", tmp_path / "seg.json",
+        {}, tmp_path / "dense.ply", dense_json, tmp_path / "cameras.json", masks_json,
+        tmp_path / "masks", tmp_path / "obj.ply", tmp_path / "floor.ply", tmp_path / "seg.json",
     )  # fmt: skip
     assert read_json(split)["status"] == cams["status"]
 

@@ -79,8 +79,9 @@ def object_results(
     w, h = size
     K = np.array([[0.9 * w, 0, (w - 1) / 2], [0, 0.9 * w, (h - 1) / 2], [0, 0, 1]])
     folder = Path(folder)
-    for sub in ("images", "masks"):
-        (folder / sub).mkdir(parents=True, exist_ok=True)
+    images = folder / "undistorted" / "images"  # a pinhole lens: the frames as they were
+    for sub in (images, folder / "masks"):
+        sub.mkdir(parents=True, exist_ok=True)
     hyps, cams, masks, gt_frames = {}, {}, {}, {}
     with Renderer(w, h) as renderer:
         for i, T_floor2cam in enumerate(views(n_frames)):
@@ -91,7 +92,7 @@ def object_results(
                 rng.integers(40, 110, (h, w, 3)).astype(np.uint8), (0, 0), 3
             )
             img = np.where(out.masks[0][..., None], out.color, background * [0.6, 1.0, 0.9])
-            cv2.imwrite(str(folder / "images" / f"{stem}.png"), img.astype(np.uint8))
+            cv2.imwrite(str(images / f"{stem}.png"), img.astype(np.uint8))
             cv2.imwrite(str(folder / "masks" / f"{stem}.png"), out.masks[0].astype(np.uint8) * 255)
             ys, xs = np.nonzero(out.masks[0])
             masks[stem] = {
@@ -148,7 +149,7 @@ def object_results(
     run_burial(
         paths["pose"], folder / "scaled", paths["cameras"], paths["scale"], cad, paths["burial"]
     )
-    paths.update(images=folder / "images", scaled=folder / "scaled", clouds=clouds, cad=cad)
+    paths.update(images=images, scaled=folder / "scaled", clouds=clouds, cad=cad)
     if label:
         gt = {
             "units": "m",

@@ -303,6 +303,7 @@ def load_masks(masks_json: str | Path, masks_dir: str | Path, stems) -> dict[str
 def main(
     conf: dict,
     dense_ply: Path,
+    dense_json: Path,
     cameras_json: Path,
     masks_json: Path,
     masks_dir: Path,
@@ -319,7 +320,7 @@ def main(
     cloud = read_ply(dense_ply)
     views = load_views(cameras_json)
     masks = load_masks(masks_json, masks_dir, views)
-    status = upstream_status(read_json(cameras_json), read_json(masks_json))
+    status = upstream_status(read_json(cameras_json), read_json(dense_json), read_json(masks_json))
     if status == "ok" and not masks:
         status = f"segment_cloud: {masks_json} has no mask of a registered frame"
     if status == "ok":

@@ -17,6 +17,7 @@ import yaml
 from PIL import Image, UnidentifiedImageError
 
 from poseidon.cad import load_registry, resolve_cad_model
+from poseidon.camera import camera_error
 from poseidon.schemas import schema_errors
 from poseidon.tables import SheetError, read_sheet, typed_rows
 from poseidon.transforms import rigid_error
@@ -125,6 +126,9 @@ def _load_dive_yaml(root: Path) -> dict:
     errors = schema_errors(settings, "dive", str(path))
     if errors:
         raise DiveError("\n".join(errors))
+    why = camera_error(settings["camera"]) if settings.get("camera") else None
+    if why:
+        raise DiveError(f"{path}: {why}")
     mask = settings.get("overlay_mask")
     if mask:
         mpath = root / mask

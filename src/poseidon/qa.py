@@ -199,7 +199,7 @@ def tile(image: np.ndarray, box, width: int) -> tuple[np.ndarray, np.ndarray]:
 class ObjectPictures:
     """Draws the QA pictures of one object from its stage files (see CONTRACTS.md)."""
 
-    def __init__(self, files: dict, cad: CadModel, conf: dict | None = None, crop=None):
+    def __init__(self, files: dict, cad: CadModel, conf: dict | None = None):
         self.conf = {**QA_CONF, **(conf or {})}
         folder = Path(files["images"])
         self.images = {
@@ -212,7 +212,6 @@ class ObjectPictures:
         self.cams = read_json(Path(files["scaled"]) / "cameras.json")
         self.pose, self.burial = read_json(files["pose"]), read_json(files["burial"])
         self.gt = read_json(files["gt"]) if files.get("gt") else None
-        self.crop = crop
         self.cad = cad
         self.mesh = cad.load_mesh()
         self.wire = Wireframe(self.mesh)
@@ -324,9 +323,10 @@ class ObjectPictures:
         frame = self.gt.get("frames", {}).get(stem)
         if frame is None:
             return "not labelled"
-        K = np.asarray(self.gt["K"], dtype=float).copy()
-        if self.crop:
-            K[0, 2], K[1, 2] = K[0, 2] - self.crop[0], K[1, 2] - self.crop[1]
+        K = self._K(stem)
+        if K is None:
+            return "labelled; no camera to draw it with"
+        # The frames are undistorted (and cropped): the label is drawn through their camera.
         T_floor = frame.get("T_floor2cam")
         T_floor = None if T_floor is None else np.asarray(T_floor)
         self._pose_overlay(img, np.asarray(frame["T_obj2cam"]), T_floor, A @ K)
@@ -505,15 +505,14 @@ def run_qa(
     out_frames: Path,
     out_burial: Path,
     conf=None,
-    crop=None,
     name: str = "",
 ) -> tuple[Path, Path]:
     """The qa stage: write ``frames.png`` and ``burial.png`` of one object.
 
-    ``files`` names ``images`` (folder), ``masks`` (masks.json, next to masks/),
+    ``files`` names ``images`` (the undistorted frames), ``masks`` (masks.json, next to masks/),
     ``hypotheses``, ``scale``, ``scaled`` (folder), ``pose``, ``burial`` and optionally ``gt``.
     """
-    pictures = ObjectPictures(files, cad, conf, crop)
+    pictures = ObjectPictures(files, cad, conf)
     try:
         title = describe(pictures.burial, name)
         Path(out_frames).parent.mkdir(parents=True, exist_ok=True)

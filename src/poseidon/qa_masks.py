@@ -55,14 +55,17 @@ def masks_sheet(
     columns: int = 4,
     tile_width: int = 320,
 ) -> Path:
-    """Write a grid of up to ``n_frames`` frames with their masks from ``report`` (masks.json)."""
+    """Write a grid of up to ``n_frames`` frames with their masks from ``report`` (masks.json);
+    with no frames (sfm failed, so none was undistorted) a picture of the status alone."""
     stems = sorted(images)
+    picks = (
+        [stems[i] for i in np.unique(np.linspace(0, len(stems) - 1, n_frames).round().astype(int))]
+        if stems
+        else []
+    )
+    tiles = [] if stems else [np.zeros((tile_width * 9 // 16, tile_width, 3), np.uint8)]
     if not stems:
-        raise ValueError("no frames to draw")
-    picks = [
-        stems[i] for i in np.unique(np.linspace(0, len(stems) - 1, n_frames).round().astype(int))
-    ]
-    tiles = []
+        _label(tiles[0], str(report.get("status", "no frames")))
     for stem in picks:
         image = cv2.imread(str(images[stem]), cv2.IMREAD_COLOR)
         if image is None:

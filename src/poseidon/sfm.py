@@ -2,8 +2,9 @@
 
 SIFT on contrast-equalised frames (deep-sea footage is dark and flat), sequential matching
 along the clip (exhaustive for short clips, where a wide baseline between few frames needs
-every pair), incremental mapping with one shared pinhole camera: unknown intrinsics are
-refined (f, cx, cy), the dive's known camera is held fixed. The largest model is kept.
+every pair), incremental mapping with one shared camera: unknown intrinsics (focal length,
+radial distortion, then the principal point) are refined, the dive's known camera is held
+fixed. The largest model is kept; the undistort stage then takes its lens out of the frames.
 
 COLMAP's sequential matcher pairs images by database id, not by name, so the frames are added
 to the database one by one in time order (name order, as in the dive format).
@@ -23,16 +24,19 @@ import cv2
 import numpy as np
 import pycolmap
 
+from poseidon.camera import camera_error
 from poseidon.io import write_json
 from poseidon.transforms import invert
 
 IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg"}
 
 default_conf = {
-    "camera_model": "SIMPLE_PINHOLE",
+    "camera_model": "RADIAL",
     "refine_principal_point": True,
     "principal_point_min_frames": 20,
-    "focal_length_factor": 1.2,
+    "focal_length_factor": 0.7,
+    "retry_focal_factors": [0.5, 0.8, 1.6],
+    "retry_below": 0.8,
     "max_num_features": 4096,
     "peak_threshold": 0.004,
     "clahe_clip": 2.0,
@@ -68,24 +72,49 @@ def to_opencv(K: np.ndarray) -> np.ndarray:
 def known_camera(camera: dict | None, crop: list[int] | None = None) -> tuple[str, list] | None:
     """COLMAP (model, params) of the dive's known camera, principal point moved into the crop.
 
-    ``camera`` is dive.yaml's ``{model: PINHOLE, params: [fx, fy, cx, cy]}`` (or SIMPLE_PINHOLE
-    with ``[f, cx, cy]``) of the full frame, in OpenCV pixels; ``crop`` is the dive's
-    ``[x0, y0, x1, y1]``.
+    ``camera`` is dive.yaml's ``{model, params}`` of the full frame in COLMAP's parameter
+    order (e.g. OPENCV: ``[fx, fy, cx, cy, k1, k2, p1, p2]``) and OpenCV pixels (the centre of
+    the first pixel is 0, 0); ``crop`` is the dive's ``[x0, y0, x1, y1]``.
     """
     if not camera:
         return None
-    model, params = camera.get("model"), [float(p) for p in camera.get("params", [])]
-    n = {"SIMPLE_PINHOLE": 3, "PINHOLE": 4}.get(model)
-    if n is None:
-        raise ValueError(
-            f"dive.yaml camera.model: expected PINHOLE or SIMPLE_PINHOLE, got {model!r}"
-        )
-    if len(params) != n:
-        raise ValueError(f"dive.yaml camera.params: {model} takes {n} numbers, got {len(params)}")
+    why = camera_error(camera)
+    if why:
+        raise ValueError(f"dive.yaml {why}")
+    model, params = camera["model"], [float(p) for p in camera["params"]]
+    probe = pycolmap.Camera.create_from_model_name(0, model, 1.0, 2, 2)
+    ix, iy = probe.principal_point_idxs()
     x0, y0 = (crop[0], crop[1]) if crop else (0, 0)
-    params[-2] += 0.5 - x0
-    params[-1] += 0.5 - y0
+    params[ix] += 0.5 - x0
+    params[iy] += 0.5 - y0
     return model, params
+
+
+def camera_dict(cam: pycolmap.Camera) -> dict:
+    """A COLMAP camera as JSON: model, params in OpenCV pixels (as dive.yaml's), size."""
+    params = [float(p) for p in cam.params]
+    for i in cam.principal_point_idxs():
+        params[i] -= 0.5
+    return {
+        "model": cam.model.name,
+        "params": params,
+        "width": int(cam.width),
+        "height": int(cam.height),
+    }
+
+
+def colmap_camera(camera: dict) -> pycolmap.Camera:
+    """The COLMAP camera of a :func:`camera_dict`."""
+    cam = pycolmap.Camera(
+        model=camera["model"],
+        width=camera["width"],
+        height=camera["height"],
+        params=camera["params"],
+    )
+    params = cam.params.copy()
+    params[cam.principal_point_idxs()] += 0.5
+    cam.params = params
+    return cam
 
 
 def _contrast_copies(image_dir: Path, names: list[str], out_dir: Path, clip: float) -> Path:
@@ -195,6 +224,56 @@ def map_incremental(
     return max(models.values(), key=lambda r: (r.num_reg_images(), r.num_points3D()))
 
 
+def _set_focal_prior(database: Path, factor: float) -> None:
+    """The shared camera's focal length (its starting value) at ``factor`` x the larger side."""
+    db = pycolmap.Database.open(database)
+    try:
+        cam = db.read_camera(1)
+        params = cam.params.copy()
+        params[cam.focal_length_idxs()] = factor * max(cam.width, cam.height)
+        cam.params = params
+        db.update_camera(cam)
+    finally:
+        db.close()
+
+
+def _model_rank(rec: pycolmap.Reconstruction) -> tuple[int, float]:
+    return rec.num_reg_images(), -rec.compute_mean_reprojection_error()
+
+
+def map_robustly(
+    database: Path, image_dir: Path, work_dir: Path, conf: dict, n_images: int
+) -> pycolmap.Reconstruction:
+    """Incremental mapping of unknown intrinsics from the configured focal-length prior and,
+    where that registers fewer than ``retry_below`` of the frames, again from each of
+    ``retry_focal_factors``; the model with the most frames (then the lowest reprojection
+    error) is kept. A wide-angle lens is 2-3 times shorter than COLMAP's usual prior, and a
+    mapper that starts that far off with strong distortion can lose all but two frames."""
+    best, error = None, None
+    for k, factor in enumerate([conf["focal_length_factor"], *conf["retry_focal_factors"]]):
+        if best is not None and best.num_reg_images() >= conf["retry_below"] * n_images:
+            break
+        if k:
+            print(
+                f"sfm: {best.num_reg_images() if best else 0} of {n_images} frames registered; "
+                f"mapping again from a focal length of {factor:g} x the larger side",
+                file=sys.stderr,
+            )
+            _set_focal_prior(database, factor)
+        out = Path(work_dir) / f"models-{k}"
+        out.mkdir()
+        try:
+            rec = map_incremental(database, image_dir, out, conf, fixed_intrinsics=False)
+        except SfmError as exc:
+            error = exc
+            continue
+        if best is None or _model_rank(rec) > _model_rank(best):
+            best = rec
+    if best is None:
+        raise error
+    return best
+
+
 def refine_principal_point(rec: pycolmap.Reconstruction, num_threads: int) -> None:
     """Global bundle adjustment of the whole model with f, cx and cy free."""
     opts = pycolmap.BundleAdjustmentOptions()
@@ -221,12 +300,15 @@ def reprojection_errors(rec: pycolmap.Reconstruction) -> np.ndarray:
 
 
 def cameras_report(rec: pycolmap.Reconstruction, names: list[str]) -> dict:
-    """cameras.json: K and T_cam2world of each registered frame (COLMAP frame), failed frames."""
+    """sfm.json: the estimated camera (lens included), K and T_cam2world of each registered
+    frame (COLMAP frame), failed frames."""
     frames = {}
+    camera = None
     for image in sorted(rec.images.values(), key=lambda im: im.name):
         if not image.has_pose:
             continue
         cam = image.camera
+        camera = camera or camera_dict(cam)
         T_world2cam = np.vstack([image.cam_from_world().matrix(), [0.0, 0.0, 0.0, 1.0]])
         frames[Path(image.name).stem] = {
             "K": to_opencv(cam.calibration_matrix()),
@@ -239,6 +321,7 @@ def cameras_report(rec: pycolmap.Reconstruction, names: list[str]) -> dict:
         "units": "unscaled",
         "stage": "sfm",
         "status": "ok",
+        "camera": camera,
         "frames": frames,
         "failed": [Path(n).stem for n in names if Path(n).stem not in frames],
         "reprojection_error_px": float(np.median(errors)) if len(errors) else None,
@@ -250,14 +333,14 @@ def main(
     conf: dict,
     image_dir: Path,
     output_dir: Path,
-    cameras_json: Path,
+    report_json: Path,
     camera: dict | None = None,
     crop: list[int] | None = None,
 ) -> Path:
     """Reconstruct the frames of ``image_dir`` into ``output_dir`` (COLMAP model and
-    database.db) and write ``cameras_json``; ``camera``/``crop`` are dive.yaml's. Returns
-    ``output_dir``. COLMAP logs to stderr (file descriptor 2). A clip COLMAP cannot
-    reconstruct gets a cameras.json with no frames and a ``status`` saying why, which the
+    database.db) and write ``report_json`` (sfm.json); ``camera``/``crop`` are dive.yaml's.
+    Returns ``output_dir``. COLMAP logs to stderr (file descriptor 2). A clip COLMAP cannot
+    reconstruct gets an sfm.json with no frames and a ``status`` saying why, which the
     object's later stages pass on: one such object never stops the dive."""
     conf = {**default_conf, **(conf or {})}
     image_dir, output_dir = Path(image_dir), Path(output_dir)
@@ -272,16 +355,17 @@ def main(
     except SfmError as exc:
         print(f"sfm failed: {exc}", file=sys.stderr)
         report = failed_report(names, f"sfm: {exc}")
-    write_json(cameras_json, report)
+    write_json(report_json, report)
     return output_dir
 
 
 def failed_report(names: list[str], status: str) -> dict:
-    """cameras.json of a clip that could not be reconstructed: no frames, every one failed."""
+    """sfm.json of a clip that could not be reconstructed: no frames, every one failed."""
     return {
         "units": "unscaled",
         "stage": "sfm",
         "status": status,
+        "camera": None,
         "frames": {},
         "failed": [Path(n).stem for n in names],
         "reprojection_error_px": None,
@@ -292,7 +376,7 @@ def failed_report(names: list[str], status: str) -> dict:
 def reconstruct(
     conf: dict, image_dir: Path, output_dir: Path, names: list[str], known: tuple | None
 ) -> dict:
-    """SIFT, matching and incremental mapping into ``output_dir``; the cameras.json content."""
+    """SIFT, matching and incremental mapping into ``output_dir``; the sfm.json content."""
     mode = matching_mode(conf, len(names))
     database = output_dir / "database.db"
     pycolmap.set_random_seed(conf["seed"])
@@ -305,9 +389,12 @@ def reconstruct(
         create_database(database, features_dir, names, reader)
         extract(database, features_dir, names, conf, reader)
         match(database, mode, conf)
-        models = tmp / "models"
-        models.mkdir()
-        rec = map_incremental(database, image_dir, models, conf, known is not None)
+        if known is None:
+            rec = map_robustly(database, image_dir, tmp, conf, len(names))
+        else:
+            models = tmp / "models"
+            models.mkdir()
+            rec = map_incremental(database, image_dir, models, conf, fixed_intrinsics=True)
     enough = rec.num_reg_images() >= conf["principal_point_min_frames"]
     if conf["refine_principal_point"] and enough and known is None:
         refine_principal_point(rec, conf["num_threads"])

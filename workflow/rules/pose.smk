@@ -34,7 +34,7 @@ rule templates:
 
 rule coarse_pose:
     input:
-        images=f"{RESULTS}/{{dive}}/{{object}}/images",
+        images=f"{RESULTS}/{{dive}}/{{object}}/undistorted/images",
         masks=f"{RESULTS}/{{dive}}/{{object}}/masks.json",
         cameras=f"{RESULTS}/{{dive}}/{{object}}/cameras.json",
         templates=TEMPLATES.folder,

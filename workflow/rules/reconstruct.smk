@@ -1,4 +1,5 @@
-# Segmented 3D reconstruction (paper 3.7): cameras and sparse model, dense cloud, object/floor split.
+# Segmented 3D reconstruction (paper 3.7): cameras and sparse model, the lens taken out of the
+# frames, dense cloud, object/floor split.
 
 
 # Params function: the dive's known intrinsics (dive.yaml `camera`), or None to estimate them.
@@ -11,7 +12,7 @@ rule sfm:
         images=f"{RESULTS}/{{dive}}/{{object}}/images",
     output:
         model=directory(f"{RESULTS}/{{dive}}/{{object}}/sfm"),
-        cameras=f"{RESULTS}/{{dive}}/{{object}}/cameras.json",
+        report=f"{RESULTS}/{{dive}}/{{object}}/sfm.json",
     log:
         f"{RESULTS}/{{dive}}/{{object}}/logs/sfm.log",
     benchmark:
@@ -29,12 +30,38 @@ rule sfm:
         "../scripts/sfm.py"
 
 
-rule dense:
+rule undistort:
     input:
         model=f"{RESULTS}/{{dive}}/{{object}}/sfm",
+        report=f"{RESULTS}/{{dive}}/{{object}}/sfm.json",
         images=f"{RESULTS}/{{dive}}/{{object}}/images",
     output:
+        images=directory(f"{RESULTS}/{{dive}}/{{object}}/undistorted/images"),
+        model=directory(f"{RESULTS}/{{dive}}/{{object}}/undistorted/sparse"),
+        cameras=f"{RESULTS}/{{dive}}/{{object}}/cameras.json",
+    log:
+        f"{RESULTS}/{{dive}}/{{object}}/logs/undistort.log",
+    benchmark:
+        f"{RESULTS}/{{dive}}/{{object}}/benchmarks/undistort.tsv"
+    conda:
+        "../envs/poseidon.yaml"
+    threads: 2
+    resources:
+        mem_mb=2000,
+    params:
+        conf=config["undistort"],
+    script:
+        "../scripts/undistort.py"
+
+
+rule dense:
+    input:
+        model=f"{RESULTS}/{{dive}}/{{object}}/undistorted/sparse",
+        images=f"{RESULTS}/{{dive}}/{{object}}/undistorted/images",
+        cameras=f"{RESULTS}/{{dive}}/{{object}}/cameras.json",
+    output:
         cloud=f"{RESULTS}/{{dive}}/{{object}}/dense.ply",
+        report=f"{RESULTS}/{{dive}}/{{object}}/dense.json",
     log:
         f"{RESULTS}/{{dive}}/{{object}}/logs/dense.log",
     benchmark:
@@ -53,6 +80,7 @@ rule dense:
 rule segment_cloud:
     input:
         cloud=f"{RESULTS}/{{dive}}/{{object}}/dense.ply",
+        dense=f"{RESULTS}/{{dive}}/{{object}}/dense.json",
         cameras=f"{RESULTS}/{{dive}}/{{object}}/cameras.json",
         masks=f"{RESULTS}/{{dive}}/{{object}}/masks.json",
         masks_dir=f"{RESULTS}/{{dive}}/{{object}}/masks",

@@ -5,7 +5,7 @@
 
 rule qa:
     input:
-        images=f"{RESULTS}/{{dive}}/{{object}}/images",
+        images=f"{RESULTS}/{{dive}}/{{object}}/undistorted/images",
         masks=f"{RESULTS}/{{dive}}/{{object}}/masks.json",
         hypotheses=f"{RESULTS}/{{dive}}/{{object}}/hypotheses.json",
         scale=f"{RESULTS}/{{dive}}/{{object}}/scale.json",
@@ -39,7 +39,6 @@ rule qa:
     params:
         conf=config["survey"]["qa"],
         cad=get_cad,
-        crop=get_crop,
     script:
         "../scripts/qa.py"
 

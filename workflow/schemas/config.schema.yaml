@@ -34,10 +34,15 @@ properties:
     description: Structure-from-motion with COLMAP (paper 3.7).
     type: object
     properties:
-      camera_model: {enum: [SIMPLE_PINHOLE, PINHOLE]}
+      camera_model:
+        enum: [SIMPLE_PINHOLE, PINHOLE, SIMPLE_RADIAL, RADIAL, OPENCV, FULL_OPENCV, OPENCV_FISHEYE]
       refine_principal_point: {type: boolean}
       principal_point_min_frames: {type: integer, minimum: 2}
       focal_length_factor: {type: number, exclusiveMinimum: 0}
+      retry_focal_factors:
+        type: array
+        items: {type: number, exclusiveMinimum: 0}
+      retry_below: {type: number, minimum: 0, maximum: 1}
       max_num_features: {type: integer, minimum: 100}
       peak_threshold: {type: number, exclusiveMinimum: 0}
       clahe_clip: {type: number, minimum: 0}
@@ -47,6 +52,12 @@ properties:
       quadratic_overlap: {type: boolean}
       min_num_inliers: {type: integer, minimum: 5}
       seed: {type: integer, minimum: 0}
+    additionalProperties: false
+  undistort:
+    description: The lens taken out of the frames after structure-from-motion.
+    type: object
+    properties:
+      max_shift_px: {type: number, minimum: 0}
     additionalProperties: false
   dense:
     description: Dense point cloud (paper 3.7); one backend, its own options below it.
@@ -294,6 +305,7 @@ properties:
       models:
         type: [array, "null"]
         items: {type: string}
+      lens: {enum: [rov, wide, pinhole]}
     required: [out, seed, objects, difficulty, width, height]
     additionalProperties: false
-required: [dives, results_dir, cad_registry]
+required: [dives, results_dir, cad_registry, undistort]

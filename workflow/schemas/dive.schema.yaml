@@ -20,15 +20,19 @@ properties:
     minItems: 4
     maxItems: 4
   camera:
-    description: Known intrinsics; null lets structure-from-motion estimate them.
+    description: >-
+      Known calibration of the full frame in COLMAP's terms (parameter order of the model,
+      OpenCV pixels), e.g. {model: OPENCV, params: [fx, fy, cx, cy, k1, k2, p1, p2]}; null lets
+      structure-from-motion estimate it.
     type: [object, "null"]
     properties:
-      model: {enum: [PINHOLE, SIMPLE_PINHOLE]}
+      model:
+        enum: [SIMPLE_PINHOLE, PINHOLE, SIMPLE_RADIAL, RADIAL, OPENCV, FULL_OPENCV, OPENCV_FISHEYE]
       params:
         type: array
         items: {type: number}
         minItems: 3
-        maxItems: 4
+        maxItems: 12
     required: [model, params]
     additionalProperties: false
   frame_step_s:

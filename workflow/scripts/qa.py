@@ -17,7 +17,6 @@ run_qa(
     sm.output.frames,
     sm.output.burial,
     sm.params.conf,
-    sm.params.crop,
     name,
 )
 print(f"wrote {sm.output.frames} and {sm.output.burial}", file=sys.stderr)

@@ -15,6 +15,7 @@ inputs = SegmentInputs.from_files(
     crop=sm.params.crop,
     cameras=sm.input.get("cameras"),
     dense=sm.input.get("dense"),
+    dense_report=sm.input.get("dense_report"),
 )
 report = main(sm.params.conf, inputs, sm.output.masks, sm.output.report)
 masks_sheet(inputs.images, read_json(report), sm.output.masks, sm.output.qa)

@@ -11,6 +11,7 @@ conf = {**sm.params.conf, "num_threads": sm.threads}
 report = main(
     conf,
     sm.input.cloud,
+    sm.input.dense,
     sm.input.cameras,
     sm.input.masks,
     sm.input.masks_dir,

@@ -9,4 +9,4 @@ sys.stderr = open(snakemake.log[0], "w", buffering=1)  # noqa: F821
 os.dup2(sys.stderr.fileno(), 2)  # COLMAP (C++) logs to file descriptor 2
 sm = snakemake  # noqa: F821
 conf = {**sm.params.conf, "num_threads": sm.threads}
-main(conf, sm.input.images, sm.output.model, sm.output.cameras, sm.params.camera, sm.params.crop)
+main(conf, sm.input.images, sm.output.model, sm.output.report, sm.params.camera, sm.params.crop)

@@ -91,9 +91,10 @@ def _write_mask(path: Path, mask: np.ndarray) -> None:
         raise OSError(f"{path}: cannot write mask")
 
 
-def cameras_status(inputs: SegmentInputs) -> str:
-    """``"ok"``, or the failure recorded in the cameras.json the backend reads."""
-    return "ok" if inputs.cameras is None else upstream_status(read_json(inputs.cameras))
+def upstream_inputs_status(inputs: SegmentInputs) -> str:
+    """``"ok"``, or the failure recorded in the cameras.json or dense.json the backend reads."""
+    docs = [read_json(p) for p in (inputs.cameras, inputs.dense_report) if p is not None]
+    return upstream_status(*docs)
 
 
 def main(conf: Mapping, inputs: SegmentInputs, masks_dir: Path, report: Path) -> Path:
@@ -102,14 +103,16 @@ def main(conf: Mapping, inputs: SegmentInputs, masks_dir: Path, report: Path) ->
     Writes ``masks_dir/<stem>.png`` for each frame with a mask and ``report`` (masks.json):
     per frame the backend, box, score, area and mask file, or why there is none; the stems
     without a mask under ``missing``. Returns ``report``. When the backend finds nothing
-    (or its cameras.json records a failed sfm) every frame is listed without a mask and
+    (or its cameras.json or dense.json records a failure) every frame is listed without a mask and
     ``status`` says why, so the object's later stages report it instead of stopping the dive.
     """
     name = conf["backend"]
     segmenter = load_segmenter(name, conf.get(name))
     segmenter.check(inputs)
     start = time.perf_counter()
-    status = cameras_status(inputs)
+    status = upstream_inputs_status(inputs)
+    if status == "ok" and not inputs.images:
+        status = "segment: no frames to segment"
     if status == "ok":
         try:
             results = segmenter.segment(inputs)

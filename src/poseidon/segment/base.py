@@ -53,7 +53,7 @@ class SegmentInputs:
 
     ``masks`` are the dive's own masks by stem (raw frame size; ``crop`` is the dive's crop,
     applied to the frames before this stage); ``cameras`` is cameras.json and ``dense`` the
-    dense cloud (PLY), both in COLMAP's unscaled frame.
+    dense cloud (PLY), both in COLMAP's unscaled frame, with its ``dense_report`` (dense.json).
     """
 
     images: dict[str, Path]
@@ -62,6 +62,7 @@ class SegmentInputs:
     crop: list[int] | None = None
     cameras: Path | None = None
     dense: Path | None = None
+    dense_report: Path | None = None
 
     @classmethod
     def from_files(
@@ -72,12 +73,12 @@ class SegmentInputs:
         crop: list[int] | None = None,
         cameras: str | Path | None = None,
         dense: str | Path | None = None,
+        dense_report: str | Path | None = None,
     ) -> SegmentInputs:
-        """Inputs from the stage's files: the frames of ``images_dir``, the dive's mask files."""
+        """Inputs from the stage's files: the frames of ``images_dir`` (none where sfm failed
+        and nothing was undistorted), the dive's mask files."""
         folder = Path(images_dir)
         images = {p.stem: p for p in sorted(folder.iterdir()) if p.suffix.lower() in SUFFIXES}
-        if not images:
-            raise ValueError(f"{images_dir}: no frames to segment")
         return cls(
             images=images,
             prompt=prompt or DEFAULT_PROMPT,
@@ -85,6 +86,7 @@ class SegmentInputs:
             crop=crop,
             cameras=Path(cameras) if cameras else None,
             dense=Path(dense) if dense else None,
+            dense_report=Path(dense_report) if dense_report else None,
         )
 
 

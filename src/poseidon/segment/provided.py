@@ -1,9 +1,9 @@
 """The ``provided`` backend: the dive's own masks (e.g. from a labelling tool), checked.
 
 Masks sit in the dive's ``masks/`` with the frame's stem, at the raw frame size (nonzero =
-object). They are cropped as the frames were; a frame without a mask, or with an empty one, is
-missing, not dropped; a mask whose size fits neither the raw nor the cropped frame is an error
-naming the file.
+object). They are cropped as the frames were, then undistorted with them (cameras.json's
+lens); a frame without a mask, or with an empty one, is missing, not dropped; a mask whose size
+fits neither the raw nor the cropped frame is an error naming the file.
 """
 
 from __future__ import annotations
@@ -13,9 +13,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from poseidon.io import read_json
 from poseidon.preprocess import apply_crop
 from poseidon.segment.base import FrameMask, Segmenter, SegmentInputs
 from poseidon.segment.hull import box_of
+from poseidon.undistort import undistort_mask
 
 
 def _image_size(path: Path) -> tuple[int, int]:
@@ -54,12 +56,18 @@ class Provided(Segmenter):
 
     def segment(self, inputs: SegmentInputs) -> dict[str, FrameMask]:
         out = {}
+        camera = read_json(inputs.cameras).get("camera") if inputs.cameras else None
         for stem, image in inputs.images.items():
             path = inputs.masks.get(stem)
             if path is None:
                 out[stem] = FrameMask(None, reason="no mask with this stem in the dive's masks/")
                 continue
-            mask = read_mask(Path(path), _image_size(image), inputs.crop)
+            if camera:
+                raw = camera["raw"]
+                mask = read_mask(Path(path), (raw["height"], raw["width"]), inputs.crop)
+                mask = undistort_mask(mask, camera)
+            else:
+                mask = read_mask(Path(path), _image_size(image), inputs.crop)
             if not mask.any():
                 out[stem] = FrameMask(None, reason=f"{path}: mask is empty")
                 continue

@@ -14,9 +14,6 @@ from poseidon.cad import DEFAULT_PROMPT, load_registry
 from poseidon.models import MissingModelError
 from poseidon.segment import backend_class, load_segmenter, object_conf
 
-FILES = {"cameras": "cameras.json", "dense": "dense.ply"}
-"""Per-object files (under results/<dive>/<object>/) that a backend's ``requires`` names."""
-
 
 class SegmentRule:
     """Input functions (``inputs``, ``conf``, ``prompt``) of the segment rule, per wildcards.
@@ -57,13 +54,18 @@ class SegmentRule:
         return backend_class(self.conf(w)["backend"]).requires
 
     def inputs(self, w) -> dict:
-        """Frames, manifest, and the files the object's backend requires."""
+        """The undistorted frames, their cameras.json, the manifest, and the files the object's
+        backend requires (the dense cloud with its dense.json, the dive's masks)."""
         folder = self._folder(w)
-        files = {"images": f"{folder}/images", "manifest": f"{folder}/input.json"}
+        files = {
+            "images": f"{folder}/undistorted/images",
+            "cameras": f"{folder}/cameras.json",
+            "manifest": f"{folder}/input.json",
+        }
         requires = self.requires(w)
-        for need, name in FILES.items():
-            if need in requires:
-                files[need] = f"{folder}/{name}"
+        if "dense" in requires:
+            files["dense"] = f"{folder}/dense.ply"
+            files["dense_report"] = f"{folder}/dense.json"
         if "masks" in requires:
             files["masks"] = [str(p) for p in self.dives[w.dive].objects[w.object].masks]
         return files

@@ -1,0 +1,36 @@
+"""Camera models a dive may name in dive.yaml's ``camera`` (COLMAP's perspective models).
+
+Kept apart from pycolmap so that checking a dive (when the workflow's DAG is built) imports
+nothing heavy. Parameters follow COLMAP's order; pixel coordinates follow OpenCV (the centre
+of the first pixel is 0, 0).
+"""
+
+from __future__ import annotations
+
+CAMERA_MODELS = {
+    "SIMPLE_PINHOLE": "f, cx, cy",
+    "PINHOLE": "fx, fy, cx, cy",
+    "SIMPLE_RADIAL": "f, cx, cy, k",
+    "RADIAL": "f, cx, cy, k1, k2",
+    "OPENCV": "fx, fy, cx, cy, k1, k2, p1, p2",
+    "FULL_OPENCV": "fx, fy, cx, cy, k1, k2, p1, p2, k3, k4, k5, k6",
+    "OPENCV_FISHEYE": "fx, fy, cx, cy, k1, k2, k3, k4",
+}
+"""Model name -> its parameters, in order."""
+
+
+def camera_error(camera: dict) -> str | None:
+    """What is wrong with a ``{model, params}`` camera, or None."""
+    model, params = camera.get("model"), camera.get("params") or []
+    if model not in CAMERA_MODELS:
+        return f"key 'camera.model': expected one of {', '.join(CAMERA_MODELS)}, got {model!r}"
+    names = CAMERA_MODELS[model].split(", ")
+    if len(params) != len(names):
+        return (
+            f"key 'camera.params': {model} takes {len(names)} numbers "
+            f"({CAMERA_MODELS[model]}), got {len(params)}"
+        )
+    focal = [p for n, p in zip(names, params, strict=True) if n in ("f", "fx", "fy")]
+    if min(focal) <= 0:
+        return f"key 'camera.params': focal lengths must be positive, got {focal}"
+    return None
