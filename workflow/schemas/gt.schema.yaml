@@ -24,6 +24,15 @@ properties:
   units: {const: m}
   burial_depth_m: {type: number, minimum: 0}
   K: {$ref: "#/$defs/mat3"}
+  camera:
+    description: The lens, as dive.yaml's camera (COLMAP's model and parameters, OpenCV pixels).
+    type: object
+    properties:
+      model: {type: string}
+      params:
+        type: array
+        items: {type: number}
+    required: [model, params]
   frames:
     type: object
     additionalProperties:
