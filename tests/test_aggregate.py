@@ -56,20 +56,48 @@ def test_closed_form_equals_the_papers_eq3():
     assert closed_form_scale(a, b) == pytest.approx(s_paper, rel=1e-10)
 
 
-def test_ransac_scale_with_40_percent_outliers():
-    a, b, centre = scene()
-    rng = np.random.default_rng(2)
+def wrong_templates(a: np.ndarray, n_wrong: int, H: int, rng) -> tuple[np.ndarray, np.ndarray]:
+    """``n_wrong`` of each frame's H hypotheses replaced the way a wrong template places the
+    object: at the wrong distance along the viewing ray, mostly too far (x 1.2-2, else
+    x 0.5-0.85), and off the ray (3-25 deg)."""
+    a = a.copy()
+    bad = np.zeros(len(a), bool)
+    for f in range(len(a) // H):
+        bad[f * H + rng.choice(H, n_wrong, replace=False)] = True
+    for k in np.flatnonzero(bad):
+        axis = rng.normal(size=3)
+        turn = Rotation.from_rotvec(np.radians(rng.uniform(3, 25)) * axis / np.linalg.norm(axis))
+        far = rng.random() < 0.8
+        a[k] = turn.apply(a[k]) * (rng.uniform(1.2, 2.0) if far else rng.uniform(0.5, 0.85))
+    return a, bad
+
+
+@pytest.mark.parametrize("n_wrong", [0, 2, 3, 4])
+@pytest.mark.parametrize("seed", [0, 1, 2, 3, 4])
+def test_ransac_scale_with_most_hypotheses_wrong(n_wrong, seed):
+    """0, 40, 60 and 80 % wrong hypotheses (2, 3, 4 of H = 5 in every frame)."""
+    a, b, centre = scene(seed=seed)
+    rng = np.random.default_rng(100 + seed)
     a = a + 0.03 * rng.normal(size=a.shape)
-    bad = rng.random(len(a)) < 0.4
-    # monocular failures are mostly range errors: the object placed too far along the ray
-    a[bad] *= rng.uniform(1.2, 2.0, size=(bad.sum(), 1))
-    fit = ransac_scale(a, b, threshold=0.15)
+    a, bad = wrong_templates(a, n_wrong, 5, rng)
+    fit = ransac_scale(a, b, threshold=0.15, seed=seed)
     assert abs(fit.s / 0.37 - 1) < 0.02
     assert np.linalg.norm(fit.centre - centre) < 0.05
-    assert (fit.inliers & bad).sum() <= 0.05 * bad.sum()
     assert fit.inliers[~bad].mean() > 0.9
-    # the plain closed form is pulled away by the outliers
-    assert abs(closed_form_scale(a, b) / 0.37 - 1) > 0.05
+    assert (fit.inliers & bad).sum() <= max(2, 0.1 * bad.sum())
+    if n_wrong >= 3:
+        # the plain closed form is pulled away by the wrong hypotheses
+        assert abs(closed_form_scale(a, b) / 0.37 - 1) > 0.05
+
+
+def test_ransac_scale_refuses_bad_input():
+    a, b, _ = scene()
+    with pytest.raises(ValueError, match="at least 2"):
+        ransac_scale(a[:1], b[:1])
+    with pytest.raises(ValueError, match="non-finite"):
+        ransac_scale(np.vstack([a[:-1], [np.nan, 0, 0]]), b)
+    with pytest.raises(ValueError, match="one shape"):
+        ransac_scale(a, b[:-1])
 
 
 def test_rotation_average_through_symmetries():

@@ -44,25 +44,30 @@ def ransac_scale(
     iterations: int = 2000,
     seed: int = 0,
 ) -> ScaleFit:
-    """Closed-form scale inside RANSAC: inliers put the object centre within ``threshold``
-    meters of the inliers' mean centre. Minimal samples are pairs from different cameras."""
+    """Closed-form scale inside RANSAC, robust to most hypotheses being wrong.
+
+    A minimal sample is two hypotheses from different cameras: it fixes ``s`` and the centre
+    both put the object at. Every hypothesis whose centre lies within ``threshold`` meters
+    of that sampled centre is an inlier; the sample with most inliers (then the smallest
+    residual sum) wins. Scoring against the sample's own centre, not a median over all
+    hypotheses, keeps the estimate right when more than half of them are wrong (H = 5
+    templates per frame, of which often only one is right). The winner is refitted in
+    closed form on its inliers, re-scored around their mean centre, until the set settles.
+    """
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
+    if a.shape != b.shape or a.ndim != 2 or a.shape[1] != 3:
+        raise ValueError(f"a and b must be (K, 3) arrays of one shape, got {a.shape}, {b.shape}")
+    if not (np.isfinite(a).all() and np.isfinite(b).all()):
+        raise ValueError("hypotheses or camera centres hold non-finite values")
     n = len(a)
     if n < 2:
         raise ValueError(f"need hypotheses from at least 2 cameras, got {n}")
     rng = np.random.default_rng(seed)
 
-    def consensus(s: float):
-        centres = a + s * b
-        centre = np.median(centres, axis=0)
-        res = np.linalg.norm(centres - centre, axis=1)
-        inl = res < threshold
-        if inl.any():
-            centre = centres[inl].mean(axis=0)
-            res = np.linalg.norm(centres - centre, axis=1)
-            inl = res < threshold
-        return inl, res
+    def around(s: float, centre: np.ndarray):
+        res = np.linalg.norm(a + s * b - centre, axis=1)
+        return res < threshold, res
 
     best = None
     for _ in range(iterations):
@@ -74,26 +79,29 @@ def ransac_scale(
         s = -float(db @ (a[i] - a[j])) / den
         if s <= 0:
             continue
-        inl, res = consensus(s)
+        centre = 0.5 * (a[i] + a[j] + s * (b[i] + b[j]))
+        inl, res = around(s, centre)
         score = (int(inl.sum()), -float(res[inl].sum()))
         if best is None or score > best[0]:
             best = (score, s, inl)
     if best is None:
         raise ValueError("no camera pair gives a positive scale")
     s, inl = best[1], best[2]
-    for _ in range(5):
+    for _ in range(10):
         if inl.sum() < 2 or np.ptp(b[inl], axis=0).max() == 0:
             break
         s_new = closed_form_scale(a[inl], b[inl])
         if s_new <= 0:
             break
-        new_inl, _ = consensus(s_new)
+        new_inl, _ = around(s_new, (a[inl] + s_new * b[inl]).mean(axis=0))
         if new_inl.sum() < inl.sum():
             break
         converged = np.array_equal(new_inl, inl)
         s, inl = s_new, new_inl
         if converged:
             break
-    inl, res = consensus(s)
-    centre = (a + s * b)[inl].mean(axis=0)
+    centre = (a[inl] + s * b[inl]).mean(axis=0)
+    final, res = around(s, centre)
+    if final.sum() >= inl.sum():
+        inl = final
     return ScaleFit(float(s), inl, centre, res)
