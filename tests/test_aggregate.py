@@ -8,8 +8,9 @@ import trimesh
 from scipy.spatial.transform import Rotation
 
 from poseidon.icp import trimmed_icp
-from poseidon.rotation_avg import markley_mean, ransac_rotation
+from poseidon.rotation_avg import average_poses, markley_mean, ransac_rotation
 from poseidon.scale import closed_form_scale, ransac_scale
+from poseidon.symmetry import closest_symmetric_rotation, closest_symmetry
 from poseidon.transforms import apply, make_T, rotation_angle
 
 BARREL_SYMS = {
@@ -113,8 +114,6 @@ def test_rotation_average_through_symmetries():
     fit = ransac_rotation(np.array(copies + outliers), BARREL_SYMS, threshold=0.2)
     R = fit.R
     # the axis (z) is what a barrel's pose fixes; compare through the symmetries
-    from poseidon.symmetry import closest_symmetric_rotation
-
     assert rotation_angle(closest_symmetric_rotation(R, R_true, BARREL_SYMS), R_true) < 0.02
     assert fit.inliers[:20].all() and fit.inliers[20:].sum() <= 1
     # without symmetry handling the plain mean of the copies is wrong
@@ -131,10 +130,57 @@ def test_rotation_average_four_fold():
         for k in range(12)
     ]
     fit = ransac_rotation(np.array(copies), FOUR_FOLD)
-    from poseidon.symmetry import closest_symmetric_rotation
-
     assert rotation_angle(closest_symmetric_rotation(fit.R, R_true, FOUR_FOLD), R_true) < 0.02
     assert fit.inliers.all()
+
+
+OFF_AXIS = {"symmetries_continuous": [{"axis": [0, 0, 1], "offset": [0.25, -0.1, 0]}]}
+"""A body of revolution whose axis runs 0.27 m beside the object origin (a user's mesh whose
+origin is not on its axis)."""
+
+
+def spin_about_offset_axis(angle: float) -> np.ndarray:
+    """The symmetry of OFF_AXIS by ``angle``: rotation about z through (0.25, -0.1, 0)."""
+    o = np.array([0.25, -0.1, 0.0])
+    R = Rotation.from_euler("z", angle).as_matrix()
+    return make_T(R, o - R @ o)
+
+
+def test_closest_symmetry_carries_the_offset():
+    R_ref = Rotation.from_euler("xyz", [0.4, 0.2, -0.3]).as_matrix()
+    S_true = spin_about_offset_axis(1.3)
+    S = closest_symmetry(R_ref @ S_true[:3, :3], R_ref, OFF_AXIS)
+    # the symmetry undoing a 1.3 rad spin about the offset axis is its inverse
+    np.testing.assert_allclose(S, np.linalg.inv(S_true), atol=1e-9)
+
+
+def test_average_of_symmetric_poses_moves_translations_with_rotations():
+    rng = np.random.default_rng(11)
+    T_true = make_T(Rotation.from_euler("xyz", [1.4, 0.3, -0.7]).as_matrix(), [1.0, 2.0, -0.5])
+    # the same view of the object, each described through another symmetry-equivalent pose
+    poses = np.stack(
+        [
+            T_true
+            @ spin_about_offset_axis(rng.uniform(-np.pi, np.pi))
+            @ make_T(Rotation.from_rotvec(rng.normal(scale=0.01, size=3)).as_matrix(), [0, 0, 0])
+            for _ in range(12)
+        ]
+    )
+    T, fit, _ = average_poses(poses, OFF_AXIS, 0.2)
+    assert fit.inliers.all()
+    # T must itself be T_true @ (a symmetry): the axis line lands where T_true puts it
+    axis_pts = np.array([[0.25, -0.1, -0.4], [0.25, -0.1, 0.4]])
+    np.testing.assert_allclose(apply(T, axis_pts), apply(T_true, axis_pts), atol=0.01)
+    # and every surface point lands on T_true's surface: same distance from the axis
+    pts = rng.uniform(-0.3, 0.3, (200, 3))
+    local = apply(np.linalg.inv(T_true), apply(T, pts))
+    r_est = np.linalg.norm(local[:, :2] - [0.25, -0.1], axis=1)
+    r_true = np.linalg.norm(pts[:, :2] - [0.25, -0.1], axis=1)
+    np.testing.assert_allclose(r_est, r_true, atol=0.01)
+    np.testing.assert_allclose(local[:, 2], pts[:, 2], atol=0.01)
+    # aligned rotations with the raw translations' mean put the axis decimetres away
+    naive = make_T(fit.R, poses[:, :3, 3].mean(axis=0))
+    assert np.abs(apply(naive, axis_pts) - apply(T_true, axis_pts)).max() > 0.1
 
 
 def test_trimmed_icp_corrects_a_coarse_pose_despite_floor_points():

@@ -16,7 +16,7 @@ from poseidon.cad import CadModel, load_registry, model_from_mesh
 from poseidon.cloud import read_ply, write_ply
 from poseidon.icp import trimmed_icp
 from poseidon.io import read_json, upstream_status, write_json
-from poseidon.rotation_avg import ransac_rotation
+from poseidon.rotation_avg import average_poses
 from poseidon.scale import ransac_scale
 from poseidon.transforms import invert, make_T
 
@@ -174,19 +174,19 @@ def run_refine(
                 icp_stats.append({"rmse_m": r.rmse, "fitness": r.fitness, "rounds": r.rounds})
             poses = refined
     if status == "ok":
-        poses = np.asarray(poses)
-        fit = ransac_rotation(poses[:, :3, :3], cad.symmetries, conf["rotation_threshold_rad"])
-        t_mean = poses[fit.inliers, :3, 3].mean(axis=0)
-        T_obj2world = make_T(fit.R, t_mean)
+        T_obj2world, fit, aligned = average_poses(
+            np.asarray(poses), cad.symmetries, conf["rotation_threshold_rad"]
+        )
+        t_mean = T_obj2world[:3, 3]
         result.update(
             {
                 "T_obj2world": T_obj2world,
-                "n_hypotheses": len(poses),
+                "n_hypotheses": len(aligned),
                 "n_inliers": int(fit.inliers.sum()),
                 "inlier_fraction": float(fit.inliers.mean()),
                 "rotation_spread_rad": float(np.median(fit.errors[fit.inliers])),
                 "translation_spread_m": float(
-                    np.median(np.linalg.norm(poses[fit.inliers, :3, 3] - t_mean, axis=1))
+                    np.median(np.linalg.norm(aligned[fit.inliers, :3, 3] - t_mean, axis=1))
                 ),
                 "frames": {
                     stem: {"T_obj2cam": invert(np.asarray(c["T_cam2world"])) @ T_obj2world}

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from poseidon.symmetry import closest_symmetric_rotation
+from poseidon.symmetry import closest_symmetry
 from poseidon.transforms import rotation_angle
 
 
@@ -30,9 +30,15 @@ def markley_mean(rotations: np.ndarray, weights: np.ndarray | None = None) -> np
     return Rotation.from_quat(vecs[:, -1]).as_matrix()
 
 
+def symmetries_to(rotations: np.ndarray, R_ref: np.ndarray, symmetries: Mapping) -> np.ndarray:
+    """For each rotation, the symmetry (4x4, object frame) that brings it closest to ``R_ref``."""
+    return np.stack([closest_symmetry(R, R_ref, symmetries) for R in rotations])
+
+
 def align_to(rotations: np.ndarray, R_ref: np.ndarray, symmetries: Mapping) -> np.ndarray:
     """Each rotation replaced by its symmetry-equivalent closest to ``R_ref``."""
-    return np.stack([closest_symmetric_rotation(R, R_ref, symmetries) for R in rotations])
+    S = symmetries_to(rotations, R_ref, symmetries)
+    return np.asarray(rotations, dtype=float) @ S[:, :3, :3]
 
 
 @dataclass
@@ -41,6 +47,9 @@ class RotationFit:
     inliers: np.ndarray
     aligned: np.ndarray
     errors: np.ndarray
+    symmetries: np.ndarray
+    """(N, 4, 4): ``aligned[k] = rotations[k] @ symmetries[k][:3, :3]``; a pose ``T_k`` aligned
+    with its rotation is ``T_k @ symmetries[k]`` (its translation moves where S has an offset)."""
 
 
 def ransac_rotation(
@@ -72,6 +81,24 @@ def ransac_rotation(
         if not inl.any():
             break
         R_mean = markley_mean(aligned[inl])
-    aligned = align_to(rotations, R_mean, symmetries)
+    S = symmetries_to(rotations, R_mean, symmetries)
+    aligned = rotations @ S[:, :3, :3]
     err = np.array([rotation_angle(R_mean, R) for R in aligned])
-    return RotationFit(R_mean, err < threshold, aligned, err)
+    return RotationFit(R_mean, err < threshold, aligned, err, S)
+
+
+def average_poses(poses: np.ndarray, symmetries: Mapping, threshold: float = 0.2):
+    """Symmetry-aware average of poses (N, 4, 4): ``(T_mean, fit, aligned)``.
+
+    Rotations are averaged by :func:`ransac_rotation`; each pose is then replaced by its
+    equivalent ``T_k @ S_k`` under the symmetry ``S_k`` that aligned its rotation, so that
+    its translation moves with it (a rotation about an axis that does not pass through the
+    origin also shifts the origin), and the inliers' translations are averaged.
+    """
+    poses = np.asarray(poses, dtype=float)
+    fit = ransac_rotation(poses[:, :3, :3], symmetries, threshold)
+    aligned = poses @ fit.symmetries
+    T_mean = np.eye(4)
+    T_mean[:3, :3] = fit.R
+    T_mean[:3, 3] = aligned[fit.inliers, :3, 3].mean(axis=0)
+    return T_mean, fit, aligned

@@ -148,29 +148,39 @@ def _best_angle(M: np.ndarray, axis) -> float:
     return math.atan2(float(np.trace(M @ K)), float(np.trace(M)) - along)
 
 
-def closest_symmetric_rotation(R: np.ndarray, R_ref: np.ndarray, entry: Mapping) -> np.ndarray:
-    """The symmetry-equivalent of rotation ``R`` closest to ``R_ref`` (both 3x3, obj2world).
+def closest_symmetry(R: np.ndarray, R_ref: np.ndarray, entry: Mapping) -> np.ndarray:
+    """The symmetry ``S`` (4x4, object frame, meters) that brings rotation ``R`` closest to
+    ``R_ref`` (both 3x3, obj2world): ``R @ S[:3, :3]`` is the closest equivalent rotation.
 
-    Candidates are ``R @ S`` for rotation parts ``S`` of the symmetries of ``entry``
-    (applied in the object frame): ``R @ D`` for each discrete ``D`` (identity included)
-    and, per continuous axis ``a``, ``R @ R_a(angle) @ D`` with the angle that minimises
-    the geodesic distance to ``R_ref`` computed in closed form, not by sampling. Returns the
-    candidate with the largest ``trace(R_ref.T @ candidate)``, i.e. the smallest rotation
-    angle to ``R_ref``; ``R`` itself (a copy) for an object without symmetries. Translations
-    of the symmetries do not affect rotations and are ignored. Used to align rotations
-    before averaging them (paper section 3.6).
+    Candidates are each discrete ``D`` (identity included) and, per continuous axis ``a``
+    through offset ``o``, ``C(angle) @ D`` with ``C = [R_a, o - R_a o]`` and the angle that
+    minimises the geodesic distance to ``R_ref`` in closed form, not by sampling. The winner
+    has the largest ``trace(R_ref.T @ R @ S_R)``. Its translation part is what a pose's
+    translation must follow: ``T @ S`` looks like ``T``, ``T`` with only ``S``'s rotation does
+    not where the symmetry has an offset. The identity for an object without symmetries.
     """
     R = np.asarray(R, dtype=float)
     R_ref = np.asarray(R_ref, dtype=float)
     if R.shape != (3, 3) or R_ref.shape != (3, 3):
         raise ValueError(f"expected 3x3 rotations, got {R.shape} and {R_ref.shape}")
     syms = load_symmetries(entry)
-    discs = [np.eye(3)] + [np.reshape(s, (4, 4))[:3, :3] for s in syms[DISCRETE_KEY]]
-    candidates = [R @ D for D in discs]
+    discs = [np.eye(4)] + [np.reshape(s, (4, 4)).astype(float) for s in syms[DISCRETE_KEY]]
+    candidates = list(discs)
     for sym in syms[CONTINUOUS_KEY]:
+        offset = np.asarray(sym["offset"], dtype=float)
         for D in discs:
             # trace(R_ref' R R_a D) = trace((D R_ref' R) R_a)
-            angle = _best_angle(D @ R_ref.T @ R, sym["axis"])
-            candidates.append(R @ axis_angle_matrix(sym["axis"], angle) @ D)
-    scores = [float(np.trace(R_ref.T @ C)) for C in candidates]
+            angle = _best_angle(D[:3, :3] @ R_ref.T @ R, sym["axis"])
+            R_a = axis_angle_matrix(sym["axis"], angle)
+            candidates.append(make_T(R_a, offset - R_a @ offset) @ D)
+    scores = [float(np.trace(R_ref.T @ R @ S[:3, :3])) for S in candidates]
     return candidates[int(np.argmax(scores))].copy()
+
+
+def closest_symmetric_rotation(R: np.ndarray, R_ref: np.ndarray, entry: Mapping) -> np.ndarray:
+    """The symmetry-equivalent ``R @ S_R`` of rotation ``R`` closest to ``R_ref`` (both 3x3,
+    obj2world), ``S`` from :func:`closest_symmetry`; ``R`` itself (a copy) for an object
+    without symmetries. Used to align rotations before averaging them (paper section 3.6).
+    """
+    S = closest_symmetry(R, R_ref, entry)
+    return np.asarray(R, dtype=float) @ S[:3, :3]
