@@ -270,6 +270,17 @@ refine_pose:
   icp_max_points: 5000
   # ICP is skipped when the object cloud has fewer points than this.
   min_cloud_points: 50
+  # ICP is local: from a wrong start it settles in a wrong fit (a half-buried upright barrel
+  # started at 45 degrees fits as one lying down, 36 cm shallower). Every result is scored by
+  # one cost, the mean squared distance of all cloud points to the posed CAD, each capped at
+  # icp_cost_tau_m (m); only results within 1 + icp_cost_margin of the best are averaged.
+  icp_cost_tau_m: 0.05
+  icp_cost_margin: 0.5
+  # Along a continuous symmetry axis only the object's end faces pin its position: where
+  # fewer than icp_axial_min_points cloud points lie within icp_axial_tol_m (m) of them,
+  # ICP's motion along the axis is undone (the monocular position is kept).
+  icp_axial_min_points: 30
+  icp_axial_tol_m: 0.02
   # RANSAC inlier threshold of the rotation averaging (rad).
   rotation_threshold_rad: 0.2
   # Random seed (CAD sampling, cloud thinning).

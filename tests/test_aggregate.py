@@ -7,7 +7,7 @@ import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from poseidon.icp import trimmed_icp
+from poseidon.icp import refine_poses, trimmed_icp
 from poseidon.rotation_avg import average_poses, markley_mean, ransac_rotation
 from poseidon.scale import closed_form_scale, ransac_scale
 from poseidon.symmetry import closest_symmetric_rotation, closest_symmetry
@@ -198,3 +198,99 @@ def test_trimmed_icp_corrects_a_coarse_pose_despite_floor_points():
     axis_err = np.arccos(abs(res.T_obj2world[:3, 2] @ T_true[:3, 2]))
     assert np.linalg.norm(T_init[:3, 3] - T_true[:3, 3]) > 0.08
     assert err_t < 0.02 and axis_err < np.radians(1.5)
+
+
+ICP_CONF = {
+    "icp_t_std": 2.0,
+    "icp_rounds": 10,
+    "icp_axial_min_points": 30,
+    "icp_axial_tol_m": 0.02,
+    "icp_cost_tau_m": 0.05,
+    "icp_cost_margin": 0.5,
+}
+BARREL_AXIS = [{"axis": [0, 0, 1], "offset": [0, 0, 0]}]
+
+
+def drum():
+    """A barrel-sized cylinder (r 0.38 m, h 1.07 m), ICP samples and their normals."""
+    mesh = trimesh.creation.cylinder(radius=0.38, height=1.07, sections=64)
+    samples, faces = trimesh.sample.sample_surface(mesh, 4000, seed=0)
+    return mesh, samples, mesh.face_normals[faces]
+
+
+def seen_cloud(mesh, T, keep, rng, n=20000):
+    """Surface points of ``mesh`` at pose ``T`` that ``keep(points_world, normals_world,
+    points_obj)`` selects, with 4 mm noise."""
+    pts, faces = trimesh.sample.sample_surface(mesh, n, seed=2)
+    P, N = apply(T, pts), mesh.face_normals[faces] @ T[:3, :3].T
+    sel = keep(P, N, pts)
+    return P[sel] + rng.normal(scale=0.004, size=(sel.sum(), 3))
+
+
+def test_icp_keeps_the_basin_that_explains_the_cloud():
+    """A half-buried upright drum: ICP from most (tilted) starts settles as a drum lying
+    down; the fixed cloud cost keeps the few upright results, and their depth is right."""
+    mesh, samples, normals = drum()
+    rng = np.random.default_rng(1)
+    T_true = make_T(np.eye(3), [0, 0, 0.045])  # 0.49 m buried
+    view = np.array([1.0, 0.3, 0.8]) / np.linalg.norm([1.0, 0.3, 0.8])
+    cloud = seen_cloud(mesh, T_true, lambda P, N, _: (P[:, 2] > 0) & (N @ view > 0.05), rng)
+    cloud = cloud[rng.choice(len(cloud), 5000, replace=False)]
+    starts = []
+    for k in range(20):
+        ax = np.array([1.0, 0, 0]) + rng.normal(scale=0.05, size=3)
+        ax[2] = 0
+        tilt = rng.uniform(62, 72) if k < 17 else rng.uniform(20, 30)
+        R = Rotation.from_rotvec(np.radians(tilt) * ax / np.linalg.norm(ax)).as_matrix()
+        starts.append(make_T(R, T_true[:3, 3] + rng.normal(scale=0.03, size=3)))
+    r = refine_poses(np.array(starts), samples, normals, cloud, BARREL_AXIS, ICP_CONF)
+    verts = np.asarray(mesh.vertices)
+    depth = lambda T: -float(apply(T, verts)[:, 2].min())  # noqa: E731
+    upright = np.array([abs(T[2, 2]) > np.cos(np.radians(5)) for T in r.poses])
+    assert 2 <= upright.sum() <= 5  # most starts fell into the lying basin
+    np.testing.assert_array_equal(r.kept, upright)
+    T_kept, _, _ = average_poses(r.poses[r.kept], BARREL_SYMS, 0.2)
+    assert depth(T_kept) == pytest.approx(0.49, abs=0.01)
+    # the largest rotation cluster of all ICP results (what was averaged before) is wrong
+    T_all, _, _ = average_poses(r.poses, BARREL_SYMS, 0.2)
+    assert abs(depth(T_all) - 0.49) > 0.25
+
+
+def test_icp_motion_along_the_axis_needs_end_faces():
+    """A drum lying down, its ends unseen, a clump of sediment beyond one end: unchecked
+    ICP slides it towards the clump; refine_poses undoes the slide."""
+    mesh, samples, normals = drum()
+    rng = np.random.default_rng(3)
+    T_true = make_T(Rotation.from_euler("y", 90, degrees=True).as_matrix(), [0, 0, 0.2])
+    side = seen_cloud(
+        mesh,
+        T_true,
+        lambda P, N, X: (P[:, 2] > 0.05) & (np.abs(X[:, 2]) < 0.4) & (N[:, 2] > 0),
+        rng,
+    )
+    n = 300
+    angle, radius = rng.uniform(0, np.pi, n), rng.uniform(0, 0.3, n)
+    clump = apply(
+        T_true,
+        np.column_stack(
+            [radius * np.cos(angle), radius * np.sin(angle), rng.uniform(0.56, 0.75, n)]
+        ),
+    )
+    cloud = np.vstack([side, clump[clump[:, 2] > 0.05]])
+    axial = lambda T: float((T[:3, 3] - T_true[:3, 3]) @ T_true[:3, 2])  # noqa: E731
+    assert axial(trimmed_icp(T_true, samples, cloud).T_obj2world) > 0.008
+    r = refine_poses(T_true[None], samples, normals, cloud, BARREL_AXIS, ICP_CONF)
+    assert abs(axial(r.poses[0])) < 1e-3 and r.axial_undone[0] > 0.008
+
+
+@pytest.mark.parametrize("offset", [0.06, -0.06])
+def test_icp_motion_along_the_axis_kept_where_an_end_is_seen(offset):
+    mesh, samples, normals = drum()
+    rng = np.random.default_rng(3)
+    T_true = make_T(Rotation.from_euler("y", 90, degrees=True).as_matrix(), [0, 0, 0.2])
+    view = np.array([0.6, 0, 0.8])  # sees the upper side and the +z end
+    cloud = seen_cloud(mesh, T_true, lambda P, N, _: (P[:, 2] > 0.05) & (N @ view > 0.05), rng)
+    T0 = T_true @ make_T(np.eye(3), [0, 0, offset])
+    r = refine_poses(T0[None], samples, normals, cloud, BARREL_AXIS, ICP_CONF)
+    assert np.linalg.norm(r.poses[0][:3, 3] - T_true[:3, 3]) < 0.005
+    assert r.axial_undone[0] == 0.0

@@ -14,9 +14,9 @@ import trimesh
 
 from poseidon.cad import CadModel, load_registry, model_from_mesh
 from poseidon.cloud import read_ply, write_ply
-from poseidon.icp import trimmed_icp
+from poseidon.icp import refine_poses
 from poseidon.io import read_json, upstream_status, write_json
-from poseidon.rotation_avg import average_poses
+from poseidon.rotation_avg import align_poses, average_poses
 from poseidon.scale import ransac_scale
 from poseidon.transforms import invert, make_T
 
@@ -28,6 +28,10 @@ REFINE_CONF = {
     "icp_samples": 4000,
     "icp_max_points": 5000,
     "min_cloud_points": 50,
+    "icp_cost_tau_m": 0.05,
+    "icp_cost_margin": 0.5,
+    "icp_axial_min_points": 30,
+    "icp_axial_tol_m": 0.02,
     "rotation_threshold_rad": 0.2,
     "seed": 0,
 }
@@ -135,6 +139,20 @@ def _downsample(points: np.ndarray, n_max: int, seed: int) -> np.ndarray:
     return points[np.random.default_rng(seed).choice(len(points), n_max, replace=False)]
 
 
+def _icp(poses: np.ndarray, cad: CadModel, scaled_dir: Path, conf: dict, result: dict):
+    """ICP of ``poses`` against the scaled object cloud; None (the reason in ``result``)
+    where the cloud is too small."""
+    cloud = read_points(Path(scaled_dir) / "cloud_object.ply")
+    if len(cloud) < conf["min_cloud_points"]:
+        result["icp_skipped"] = f"object cloud has {len(cloud)} points"
+        return None
+    cloud = _downsample(cloud, conf["icp_max_points"], conf["seed"])
+    mesh = cad.load_mesh()
+    samples, faces = trimesh.sample.sample_surface(mesh, conf["icp_samples"], seed=conf["seed"])
+    axes = cad.symmetries.get("symmetries_continuous", [])
+    return refine_poses(poses, samples, mesh.face_normals[faces], cloud, axes, conf)
+
+
 def run_refine(
     hypotheses: Path,
     scale_json: Path,
@@ -143,7 +161,13 @@ def run_refine(
     out_json: Path,
     conf: dict | None = None,
 ) -> dict:
-    """The refine_pose stage: ICP of every scale inlier, then symmetry-aware averaging."""
+    """The refine_pose stage: ICP of every scale inlier, then symmetry-aware averaging.
+
+    The ICP results that explain the cloud best are averaged (see
+    :func:`poseidon.icp.refine_poses`); the average of the monocular poses alone is kept as
+    ``T_obj2world_monocular``, and every scale inlier's poses, aligned to the final
+    rotation, under ``hypotheses`` (burial reads them for its evidence).
+    """
     conf = {**REFINE_CONF, **(conf or {})}
     hyps, sc = read_json(hypotheses), read_json(scale_json)
     cams = read_json(Path(scaled_dir) / "cameras.json")
@@ -157,45 +181,60 @@ def run_refine(
             poses.append(T_c2w @ make_T(h["R"], h["t"]))
         if not poses:
             status = "refine_pose: no inlier hypotheses"
-    icp_stats = []
-    if status == "ok" and conf["icp"]:
-        cloud = read_points(Path(scaled_dir) / "cloud_object.ply")
-        if len(cloud) < conf["min_cloud_points"]:
-            result["icp_skipped"] = f"object cloud has {len(cloud)} points"
-        else:
-            cloud = _downsample(cloud, conf["icp_max_points"], conf["seed"])
-            samples, _ = trimesh.sample.sample_surface(
-                cad.load_mesh(), conf["icp_samples"], seed=conf["seed"]
-            )
-            refined = []
-            for T in poses:
-                r = trimmed_icp(T, samples, cloud, conf["icp_t_std"], conf["icp_rounds"])
-                refined.append(r.T_obj2world)
-                icp_stats.append({"rmse_m": r.rmse, "fitness": r.fitness, "rounds": r.rounds})
-            poses = refined
     if status == "ok":
-        T_obj2world, fit, aligned = average_poses(
-            np.asarray(poses), cad.symmetries, conf["rotation_threshold_rad"]
-        )
+        mono = np.asarray(poses)
+        T_mono, fit, _ = average_poses(mono, cad.symmetries, conf["rotation_threshold_rad"])
+        used = np.ones(len(mono), bool)
+        refined = _icp(mono, cad, scaled_dir, conf, result) if conf["icp"] else None
+        T_obj2world, candidates = T_mono, mono
+        if refined is not None:
+            used = refined.kept
+            T_obj2world, fit, _ = average_poses(
+                refined.poses[used], cad.symmetries, conf["rotation_threshold_rad"]
+            )
+            candidates = refined.poses
+            result.update(
+                {
+                    "icp_kept": int(used.sum()),
+                    "icp_cost_best_m2": float(refined.costs.min()),
+                    "icp_median_rmse_m": float(np.median(refined.rmse)),
+                    "icp_axial_locked": int(np.sum(refined.axial_undone > 0)),
+                    "icp_axial_undone_median_m": float(np.median(refined.axial_undone)),
+                }
+            )
+        inliers = np.zeros(len(mono), bool)
+        inliers[np.flatnonzero(used)[fit.inliers]] = True
+        aligned = align_poses(candidates, T_obj2world[:3, :3], cad.symmetries)
+        aligned_mono = align_poses(mono, T_obj2world[:3, :3], cad.symmetries)
         t_mean = T_obj2world[:3, 3]
         result.update(
             {
                 "T_obj2world": T_obj2world,
-                "n_hypotheses": len(aligned),
-                "n_inliers": int(fit.inliers.sum()),
-                "inlier_fraction": float(fit.inliers.mean()),
+                "T_obj2world_monocular": T_mono,
+                "n_hypotheses": len(mono),
+                "n_inliers": int(inliers.sum()),
+                "inlier_fraction": float(inliers.mean()),
                 "rotation_spread_rad": float(np.median(fit.errors[fit.inliers])),
                 "translation_spread_m": float(
-                    np.median(np.linalg.norm(aligned[fit.inliers, :3, 3] - t_mean, axis=1))
+                    np.median(np.linalg.norm(aligned[inliers, :3, 3] - t_mean, axis=1))
                 ),
+                "hypotheses": [
+                    {
+                        "key": key,
+                        "inlier": bool(ok),
+                        "T_monocular": Tm,
+                        "T_refined": None if refined is None else Tr,
+                    }
+                    for key, ok, Tm, Tr in zip(
+                        sc["inliers"], inliers, aligned_mono, aligned, strict=True
+                    )
+                ],
                 "frames": {
                     stem: {"T_obj2cam": invert(np.asarray(c["T_cam2world"])) @ T_obj2world}
                     for stem, c in cams["frames"].items()
                 },
             }
         )
-        if icp_stats:
-            result["icp_median_rmse_m"] = float(np.median([x["rmse_m"] for x in icp_stats]))
     result["status"] = status
     write_json(out_json, result)
     return result

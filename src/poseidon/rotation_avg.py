@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from poseidon.symmetry import closest_symmetry
+from poseidon.symmetry import closest_symmetries
 from poseidon.transforms import rotation_angle
 
 
@@ -32,7 +32,14 @@ def markley_mean(rotations: np.ndarray, weights: np.ndarray | None = None) -> np
 
 def symmetries_to(rotations: np.ndarray, R_ref: np.ndarray, symmetries: Mapping) -> np.ndarray:
     """For each rotation, the symmetry (4x4, object frame) that brings it closest to ``R_ref``."""
-    return np.stack([closest_symmetry(R, R_ref, symmetries) for R in rotations])
+    return closest_symmetries(rotations, R_ref, symmetries)
+
+
+def align_poses(poses: np.ndarray, R_ref: np.ndarray, symmetries: Mapping) -> np.ndarray:
+    """Each pose (N, 4, 4) replaced by its equivalent ``T @ S`` whose rotation is closest to
+    ``R_ref``; the translation moves with it (see :func:`average_poses`)."""
+    poses = np.asarray(poses, dtype=float)
+    return poses @ symmetries_to(poses[:, :3, :3], R_ref, symmetries)
 
 
 def align_to(rotations: np.ndarray, R_ref: np.ndarray, symmetries: Mapping) -> np.ndarray:

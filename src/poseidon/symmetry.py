@@ -148,6 +148,35 @@ def _best_angle(M: np.ndarray, axis) -> float:
     return math.atan2(float(np.trace(M @ K)), float(np.trace(M)) - along)
 
 
+def _candidates(syms: dict, M: np.ndarray) -> list[np.ndarray]:
+    """The symmetries that may bring a rotation R closest to R_ref, ``M = R_ref.T @ R``:
+    each discrete ``D`` and, per continuous axis, ``C(angle) @ D`` at its best angle."""
+    discs = [np.eye(4)] + [np.reshape(s, (4, 4)).astype(float) for s in syms[DISCRETE_KEY]]
+    out = list(discs)
+    for sym in syms[CONTINUOUS_KEY]:
+        offset = np.asarray(sym["offset"], dtype=float)
+        for D in discs:
+            # trace(R_ref' R R_a D) = trace((D R_ref' R) R_a)
+            R_a = axis_angle_matrix(sym["axis"], _best_angle(D[:3, :3] @ M, sym["axis"]))
+            out.append(make_T(R_a, offset - R_a @ offset) @ D)
+    return out
+
+
+def closest_symmetries(rotations: np.ndarray, R_ref: np.ndarray, entry: Mapping) -> np.ndarray:
+    """:func:`closest_symmetry` of each rotation (N, 3, 3) to ``R_ref``: (N, 4, 4)."""
+    R_ref = np.asarray(R_ref, dtype=float)
+    rotations = np.asarray(rotations, dtype=float)
+    if rotations.ndim != 3 or rotations.shape[1:] != (3, 3) or R_ref.shape != (3, 3):
+        raise ValueError(f"expected 3x3 rotations, got {rotations.shape} and {R_ref.shape}")
+    syms = load_symmetries(entry)
+    out = np.empty((len(rotations), 4, 4))
+    for k, R in enumerate(rotations):
+        M = R_ref.T @ R
+        cands = _candidates(syms, M)
+        out[k] = cands[int(np.argmax([np.trace(M @ S[:3, :3]) for S in cands]))]
+    return out
+
+
 def closest_symmetry(R: np.ndarray, R_ref: np.ndarray, entry: Mapping) -> np.ndarray:
     """The symmetry ``S`` (4x4, object frame, meters) that brings rotation ``R`` closest to
     ``R_ref`` (both 3x3, obj2world): ``R @ S[:3, :3]`` is the closest equivalent rotation.
@@ -160,21 +189,9 @@ def closest_symmetry(R: np.ndarray, R_ref: np.ndarray, entry: Mapping) -> np.nda
     not where the symmetry has an offset. The identity for an object without symmetries.
     """
     R = np.asarray(R, dtype=float)
-    R_ref = np.asarray(R_ref, dtype=float)
-    if R.shape != (3, 3) or R_ref.shape != (3, 3):
-        raise ValueError(f"expected 3x3 rotations, got {R.shape} and {R_ref.shape}")
-    syms = load_symmetries(entry)
-    discs = [np.eye(4)] + [np.reshape(s, (4, 4)).astype(float) for s in syms[DISCRETE_KEY]]
-    candidates = list(discs)
-    for sym in syms[CONTINUOUS_KEY]:
-        offset = np.asarray(sym["offset"], dtype=float)
-        for D in discs:
-            # trace(R_ref' R R_a D) = trace((D R_ref' R) R_a)
-            angle = _best_angle(D[:3, :3] @ R_ref.T @ R, sym["axis"])
-            R_a = axis_angle_matrix(sym["axis"], angle)
-            candidates.append(make_T(R_a, offset - R_a @ offset) @ D)
-    scores = [float(np.trace(R_ref.T @ R @ S[:3, :3])) for S in candidates]
-    return candidates[int(np.argmax(scores))].copy()
+    if R.shape != (3, 3):
+        raise ValueError(f"expected 3x3 rotations, got {R.shape} and {np.shape(R_ref)}")
+    return closest_symmetries(R[None], R_ref, entry)[0]
 
 
 def closest_symmetric_rotation(R: np.ndarray, R_ref: np.ndarray, entry: Mapping) -> np.ndarray:

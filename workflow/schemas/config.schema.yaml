@@ -219,6 +219,10 @@ properties:
       icp_samples: {type: integer, minimum: 100}
       icp_max_points: {type: integer, minimum: 100}
       min_cloud_points: {type: integer, minimum: 3}
+      icp_cost_tau_m: {type: number, exclusiveMinimum: 0}
+      icp_cost_margin: {type: number, minimum: 0}
+      icp_axial_min_points: {type: integer, minimum: 0}
+      icp_axial_tol_m: {type: number, exclusiveMinimum: 0}
       rotation_threshold_rad: {type: number, exclusiveMinimum: 0}
       seed: {type: integer}
     additionalProperties: false
