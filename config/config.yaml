@@ -298,7 +298,39 @@ burial:
   min_floor_points: 50
   # Fewer registered frames than this: status "too few registered frames".
   min_frames: 3
-  # Random seed of the plane RANSAC.
+  # Evidence (burial.json "evidence"): posed CAD and object cloud "see" each other within
+  # this distance (m); frames resampled to measure the spread of the inlier hypotheses.
+  support_tol_m: 0.02
+  bootstrap: 200
+  # burial_depth_interval_m is the depth -+ interval_z sigma (1.645: 90 %), sigma from that
+  # spread and the predicted error below.
+  interval_z: 1.645
+  # Confidence (poseidon.confidence): the predicted error (m) is the sum of these weights
+  # times their terms; an object whose predicted error exceeds threshold_m is flagged
+  # low_confidence, and its confidence 1 / (1 + (error / threshold_m)^2) is below 0.5.
+  # Fitted by benchmarks/calibrate_confidence.py (see benchmarks/figures/README.md for what on).
+  confidence:
+    weights:
+      # Robust std of the depths of the inlier hypotheses (m per m).
+      depth_spread: 0.5
+      # |depth after ICP - depth of the monocular poses alone| (m per m).
+      icp_depth_change: 0.5
+      # Frame-bootstrap std of the scale times its lever on the depth (m per m).
+      scale_depth_sigma: 1.0
+      # RMS of the floor plane's inliers (m per m).
+      plane_rmse: 1.0
+      # Fraction of the 12 sectors around the object without floor points (m per unit).
+      floor_gap: 0.05
+      # Fraction of object-cloud points farther than support_tol_m from the posed CAD.
+      cloud_unexplained: 0.05
+      # Fraction of the posed CAD above the floor with no cloud point near it.
+      cad_unseen: 0.0
+      # Fractions of the scale inliers left out of the rotation average, and of the
+      # hypotheses left out of the scale.
+      rotation_outliers: 0.0
+      scale_outliers: 0.1
+    threshold_m: 0.13
+  # Random seed of the plane RANSAC and the bootstrap.
   seed: 0
 
 # --- evaluate: scores against gt.json where an object has labels (paper section 4) ---

@@ -14,6 +14,7 @@ import trimesh
 
 from poseidon.cad import CadModel, load_registry, model_from_mesh
 from poseidon.cloud import read_ply, write_ply
+from poseidon.evidence import scale_spread
 from poseidon.icp import refine_poses
 from poseidon.io import read_json, upstream_status, write_json
 from poseidon.rotation_avg import align_poses, average_poses
@@ -110,9 +111,15 @@ def run_scale(
             status = f"scale: {exc}"
         else:
             s = fit.s
+            inlier_frames = [k[0] for k, ok in zip(keys, fit.inliers, strict=True) if ok]
             result.update(
                 {
                     "inliers": [k for k, ok in zip(keys, fit.inliers, strict=True) if ok],
+                    "n_inlier_frames": len(set(inlier_frames)),
+                    "n_frames": n_frames,
+                    "s_rel_std": scale_spread(
+                        a[fit.inliers], b[fit.inliers], inlier_frames, seed=conf["seed"]
+                    ),
                     "n_hypotheses": len(keys),
                     "n_inliers": int(fit.inliers.sum()),
                     "inlier_fraction": float(fit.inliers.mean()),
@@ -120,7 +127,7 @@ def run_scale(
                     "residual_median_m": float(np.median(fit.residuals[fit.inliers])),
                 }
             )
-    result.update({"status": status, "s": s})
+    result.update({"status": status, "s": s if np.isfinite(s) else None})
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     factor = s if np.isfinite(s) else 1.0
@@ -222,6 +229,7 @@ def run_refine(
                     {
                         "key": key,
                         "inlier": bool(ok),
+                        "fit": hyps["frames"][key[0]][key[1]].get("fit"),
                         "T_monocular": Tm,
                         "T_refined": None if refined is None else Tr,
                     }

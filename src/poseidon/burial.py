@@ -15,7 +15,9 @@ import open3d as o3d
 import trimesh
 
 from poseidon.aggregate import read_points
+from poseidon.confidence import CONFIDENCE_CONF, score
 from poseidon.evaluate import burial_depth, oriented_height
+from poseidon.evidence import burial_evidence
 from poseidon.io import read_json, upstream_status, write_json
 from poseidon.transforms import apply, invert, make_T
 
@@ -110,7 +112,7 @@ def burial_measures(mesh: trimesh.Trimesh, T_obj2floor: np.ndarray) -> dict:
     return {
         "burial_depth_m": depth,
         "oriented_height_m": height,
-        "burial_ratio": depth / height if height > 0 else float("nan"),
+        "burial_ratio": depth / height if height > 0 else None,
         "buried_volume_fraction": buried_volume_fraction(mesh, T_obj2floor),
         "tilt_rad": tilt,
         "tilt_deg": float(np.degrees(tilt)),
@@ -134,15 +136,25 @@ BURIAL_CONF = {
     "floor_radius_m": 2.5,
     "min_floor_points": 50,
     "min_frames": 3,
+    "support_tol_m": 0.02,
+    "bootstrap": 200,
+    "interval_z": 1.645,
+    "confidence": CONFIDENCE_CONF,
     "seed": 0,
 }
 
 
-def confidence(fractions: list[float]) -> float:
-    """Geometric mean of the stages' inlier fractions, in [0, 1]: one weak stage (few
-    registered frames, few scale or rotation inliers, a poorly supported plane) lowers it."""
-    f = np.clip(np.asarray(fractions, dtype=float), 1e-6, 1.0)
-    return float(np.exp(np.mean(np.log(f))))
+def depth_sigma(bootstrap_std: float, predicted_error: float) -> float:
+    """Standard deviation of a burial depth (m): the frame-bootstrap spread of its inlier
+    hypotheses and the calibrated predicted error, read as the mean |error| of a normal
+    (sigma = mean |error| * sqrt(pi / 2)); the bootstrap alone misses the systematic errors
+    (scale, plane, a wrong ICP basin) that every hypothesis shares."""
+    return float(np.hypot(bootstrap_std, predicted_error * np.sqrt(np.pi / 2)))
+
+
+def depth_interval(depth: float, sigma: float, z: float) -> list[float]:
+    """``depth -+ z sigma``, the lower end no less than 0 (no object is buried less)."""
+    return [max(0.0, depth - z * sigma), depth + z * sigma]
 
 
 def run_burial(
@@ -179,8 +191,31 @@ def run_burial(
     if plane is not None:
         T_floor2world = floor_frame(plane, centre)
         T_obj2floor = object_in_floor(T_obj2world, T_floor2world)
-        result.update(burial_measures(cad.load_mesh(), T_obj2floor))
+        mesh = cad.load_mesh()
+        measures = burial_measures(mesh, T_obj2floor)
+        result.update(measures)
         plane_fraction = float(plane.inliers.mean())
+        surface, _ = trimesh.sample.sample_surface(mesh, 3000, seed=conf["seed"])
+        evidence = burial_evidence(
+            np.asarray(mesh.vertices),
+            surface,
+            pose,
+            sc,
+            T_floor2world,
+            near[plane.inliers],
+            read_points(f"{scaled_dir}/cloud_object.ply"),
+            centres,
+            measures["burial_depth_m"],
+            measures["oriented_height_m"],
+            conf,
+        )
+        evidence.update(
+            frames_registered_fraction=n_reg / max(n_all, 1),
+            plane_rmse_m=plane.rmse,
+            plane_inlier_fraction=plane_fraction,
+        )
+        trust = score(evidence, conf["confidence"])
+        sigma = depth_sigma(evidence["depth_bootstrap_std_m"], trust["predicted_error_m"])
         result.update(
             {
                 "T_floor2world": T_floor2world,
@@ -196,16 +231,16 @@ def run_burial(
                     stem: {"T_floor2cam": invert(np.asarray(c["T_cam2world"])) @ T_floor2world}
                     for stem, c in scaled["frames"].items()
                 },
-                "confidence": confidence(
-                    [
-                        n_reg / max(n_all, 1),
-                        sc["inlier_fraction"],
-                        pose["inlier_fraction"],
-                        plane_fraction,
-                    ]
+                "burial_depth_sigma_m": sigma,
+                "burial_depth_interval_m": depth_interval(
+                    measures["burial_depth_m"], sigma, conf["interval_z"]
                 ),
+                "evidence": evidence,
+                **trust,
             }
         )
+    else:
+        result.update(confidence=None, low_confidence=True)
     result["status"] = status
     write_json(out_json, result)
     return result

@@ -235,6 +235,28 @@ properties:
       floor_radius_m: {type: number, exclusiveMinimum: 0}
       min_floor_points: {type: integer, minimum: 3}
       min_frames: {type: integer, minimum: 1}
+      support_tol_m: {type: number, exclusiveMinimum: 0}
+      bootstrap: {type: integer, minimum: 10}
+      interval_z: {type: number, exclusiveMinimum: 0}
+      confidence:
+        type: object
+        properties:
+          weights:
+            type: object
+            properties:
+              depth_spread: {type: number, minimum: 0}
+              icp_depth_change: {type: number, minimum: 0}
+              scale_depth_sigma: {type: number, minimum: 0}
+              plane_rmse: {type: number, minimum: 0}
+              floor_gap: {type: number, minimum: 0}
+              cloud_unexplained: {type: number, minimum: 0}
+              cad_unseen: {type: number, minimum: 0}
+              rotation_outliers: {type: number, minimum: 0}
+              scale_outliers: {type: number, minimum: 0}
+            additionalProperties: false
+          threshold_m: {type: number, exclusiveMinimum: 0}
+        required: [weights, threshold_m]
+        additionalProperties: false
       seed: {type: integer}
     additionalProperties: false
   evaluate:

@@ -1,0 +1,88 @@
+"""How far to trust a burial depth: a predicted error from the evidence, a confidence in
+[0, 1] and a ``low_confidence`` flag (DESIGN.md, "Trust").
+
+The predicted error (m) is a weighted sum of non-negative terms, each a way the estimate fails
+(:mod:`poseidon.evidence`): the hypotheses disagree on the depth, ICP moved the depth away
+from the monocular poses, the scale is loose, the floor is rough or seen on one side only, the
+posed CAD does not explain the cloud, few hypotheses agree. The weights and the threshold are
+fitted on synthetic dives against the true error by benchmarks/calibrate_confidence.py;
+config.yaml (burial.confidence) holds them. An object is flagged where the predicted error
+exceeds the threshold; the confidence ``1 / (1 + (e / threshold)^2)`` is 0.5 there.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+
+TERMS = {
+    "depth_spread": lambda e: e["depth_spread_m"],
+    "icp_depth_change": lambda e: abs(e["icp_depth_change_m"]),
+    "scale_depth_sigma": lambda e: e["scale_depth_sigma_m"],
+    "plane_rmse": lambda e: e["plane_rmse_m"],
+    "floor_gap": lambda e: 1.0 - e["floor_coverage"],
+    "cloud_unexplained": lambda e: 1.0 - e["cloud_fit_fraction"],
+    "cad_unseen": lambda e: 1.0 - e["cad_seen_fraction"],
+    "rotation_outliers": lambda e: 1.0 - e["rotation_inlier_fraction"],
+    "scale_outliers": lambda e: 1.0 - e["scale_inlier_fraction"],
+}
+"""Each term from burial.json's ``evidence`` (meters, or a fraction in [0, 1])."""
+
+CONFIDENCE_CONF = {
+    "weights": {
+        "depth_spread": 0.5,
+        "icp_depth_change": 0.5,
+        "scale_depth_sigma": 1.0,
+        "plane_rmse": 1.0,
+        "floor_gap": 0.05,
+        "cloud_unexplained": 0.05,
+        "cad_unseen": 0.0,
+        "rotation_outliers": 0.0,
+        "scale_outliers": 0.1,
+    },
+    "threshold_m": 0.13,
+}
+"""Defaults before calibration: meters of error per meter of spread, ICP shift, scale or plane
+scatter; 5 cm for a floor seen on no side or a cloud the CAD does not explain at all, 10 cm
+for a scale fitted on none of the hypotheses. config.yaml holds the fitted values."""
+
+
+def terms(evidence: Mapping) -> dict:
+    """The score's terms of one object; None where the evidence lacks what a term needs."""
+    out = {}
+    for name, term in TERMS.items():
+        try:
+            value = term(evidence)
+        except (KeyError, TypeError):
+            value = None
+        out[name] = None if value is None or not math.isfinite(value) else max(float(value), 0.0)
+    return out
+
+
+def predicted_error(evidence: Mapping, conf: Mapping | None = None) -> float:
+    """Weighted sum of the terms (m). A term with a weight but no value counts as the
+    threshold itself: missing evidence is not good evidence."""
+    conf = {**CONFIDENCE_CONF, **(conf or {})}
+    weights = conf["weights"]
+    unknown = set(weights) - set(TERMS)
+    if unknown:
+        raise ValueError(f"confidence weights: unknown terms {sorted(unknown)}")
+    total = 0.0
+    for name, value in terms(evidence).items():
+        w = float(weights.get(name, 0.0))
+        if w:
+            total += conf["threshold_m"] if value is None else w * value
+    return total
+
+
+def score(evidence: Mapping, conf: Mapping | None = None) -> dict:
+    """``predicted_error_m``, ``confidence`` and ``low_confidence`` of one object."""
+    conf = {**CONFIDENCE_CONF, **(conf or {})}
+    if not conf["threshold_m"] > 0:
+        raise ValueError(f"confidence threshold_m must be positive, got {conf['threshold_m']}")
+    e = predicted_error(evidence, conf)
+    return {
+        "predicted_error_m": e,
+        "confidence": 1.0 / (1.0 + (e / conf["threshold_m"]) ** 2),
+        "low_confidence": bool(e > conf["threshold_m"]),
+    }

@@ -1,0 +1,147 @@
+"""The evidence of a burial depth and the confidence score built on it, on known geometry."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+from scipy.spatial.transform import Rotation
+
+from poseidon.confidence import predicted_error, score, terms
+from poseidon.evidence import (
+    cloud_support,
+    floor_coverage,
+    frame_bootstrap,
+    hypothesis_depths,
+    robust_std,
+    scale_spread,
+)
+from poseidon.transforms import apply, make_T
+
+EVIDENCE = {
+    "depth_spread_m": 0.02,
+    "icp_depth_change_m": -0.06,
+    "scale_depth_sigma_m": 0.01,
+    "plane_rmse_m": 0.008,
+    "floor_coverage": 0.75,
+    "cloud_fit_fraction": 0.6,
+    "cad_seen_fraction": 0.5,
+    "rotation_inlier_fraction": 0.4,
+    "scale_inlier_fraction": 0.3,
+}
+WEIGHTS = {
+    "depth_spread": 0.5,
+    "icp_depth_change": 0.5,
+    "scale_depth_sigma": 1.0,
+    "plane_rmse": 1.0,
+    "floor_gap": 0.04,
+    "cloud_unexplained": 0.05,
+    "cad_unseen": 0.0,
+    "rotation_outliers": 0.0,
+    "scale_outliers": 0.1,
+}
+
+
+def test_terms_read_the_evidence():
+    t = terms(EVIDENCE)
+    assert t["icp_depth_change"] == pytest.approx(0.06)  # either direction is a disagreement
+    assert t["floor_gap"] == pytest.approx(0.25)
+    assert t["cloud_unexplained"] == pytest.approx(0.4)
+    assert t["scale_outliers"] == pytest.approx(0.7)
+    assert terms({**EVIDENCE, "scale_depth_sigma_m": None})["scale_depth_sigma"] is None
+    assert terms({k: v for k, v in EVIDENCE.items() if k != "floor_coverage"})["floor_gap"] is None
+
+
+def test_predicted_error_is_the_weighted_sum():
+    conf = {"weights": WEIGHTS, "threshold_m": 0.1}
+    # 0.5*0.02 + 0.5*0.06 + 0.01 + 0.008 + 0.04*0.25 + 0.05*0.4 + 0.1*0.7
+    assert predicted_error(EVIDENCE, conf) == pytest.approx(0.158)
+
+
+def test_missing_evidence_counts_as_the_threshold_where_it_is_weighted():
+    conf = {"weights": WEIGHTS, "threshold_m": 0.1}
+    no_scale = {**EVIDENCE, "scale_depth_sigma_m": None}
+    assert predicted_error(no_scale, conf) == pytest.approx(0.158 - 0.01 + 0.1)
+    unweighted = {**WEIGHTS, "scale_depth_sigma": 0.0}
+    assert predicted_error(no_scale, {**conf, "weights": unweighted}) == pytest.approx(0.148)
+
+
+def test_flag_and_confidence_around_the_threshold():
+    conf = {"weights": WEIGHTS, "threshold_m": 0.158}
+    at = score(EVIDENCE, conf)
+    assert at["confidence"] == pytest.approx(0.5) and not at["low_confidence"]
+    above = score(EVIDENCE, {**conf, "threshold_m": 0.079})
+    assert above["low_confidence"] and above["confidence"] == pytest.approx(1 / 5)
+    clean = {**EVIDENCE, "icp_depth_change_m": 0.0, "scale_inlier_fraction": 1.0}
+    below = score(clean, conf)
+    assert not below["low_confidence"] and below["confidence"] > 0.8
+
+
+def test_bad_confidence_settings_are_refused():
+    with pytest.raises(ValueError, match="unknown terms"):
+        score(EVIDENCE, {"weights": {"depth_sprad": 1.0}, "threshold_m": 0.1})
+    with pytest.raises(ValueError, match="positive"):
+        score(EVIDENCE, {"weights": WEIGHTS, "threshold_m": 0.0})
+
+
+def test_robust_std_ignores_a_wild_value():
+    rng = np.random.default_rng(0)
+    x = rng.normal(scale=0.02, size=4000)
+    assert robust_std(x) == pytest.approx(0.02, rel=0.05)
+    assert robust_std(np.r_[x[:40], 5.0]) == pytest.approx(robust_std(x[:40]), rel=0.1)
+    assert robust_std([0.3]) == 0.0
+
+
+def test_frame_bootstrap_resamples_frames_not_hypotheses():
+    # 10 frames of 5 identical hypotheses: the mean varies as over 10 draws, not 50
+    values = np.repeat(np.arange(10.0), 5)
+    frames = np.repeat([f"{k:06d}" for k in range(10)], 5).tolist()
+    boot = frame_bootstrap(values, frames, n=4000, seed=1)
+    assert np.std(boot) == pytest.approx(np.std(np.arange(10.0)) / np.sqrt(10), rel=0.1)
+    assert frame_bootstrap(np.full(6, 0.2), ["a"] * 3 + ["b"] * 3, n=50).std() < 1e-12
+
+
+def test_scale_spread_of_a_clean_and_an_unobservable_scale():
+    rng = np.random.default_rng(2)
+    ang = np.linspace(0, 2.0, 20)
+    cams = np.stack([3 * np.cos(ang), 3 * np.sin(ang), np.full(20, 2.0)], axis=1)
+    b = cams / 0.37
+    a = np.array([0.4, -0.2, 0.1]) - cams + rng.normal(scale=0.03, size=(20, 3))
+    frames = [str(k) for k in range(20)]
+    rel = scale_spread(a, b, frames, seed=0)
+    assert 0 < rel < 0.01
+    noisy = scale_spread(a + rng.normal(scale=0.3, size=a.shape), b, frames, seed=0)
+    assert noisy > 3 * rel
+    assert scale_spread(a[:2], b[:2], frames[:2]) is None
+
+
+def test_hypothesis_depths_of_known_poses():
+    box = trimesh.creation.box(extents=(0.4, 0.4, 1.0))
+    verts = np.asarray(box.vertices)
+    T_floor = make_T(Rotation.from_euler("x", 20, degrees=True).as_matrix(), [1.0, 2.0, 3.0])
+    poses = [T_floor @ make_T(np.eye(3), [0, 0, z]) for z in (0.5, 0.3, 0.8)]
+    np.testing.assert_allclose(hypothesis_depths(verts, np.array(poses), T_floor), [0, 0.2, 0])
+
+
+def test_floor_coverage_counts_the_sides_holding_floor():
+    rng = np.random.default_rng(3)
+    pts = np.column_stack([rng.uniform(-2, 2, (4000, 2)), np.zeros(4000)])
+    assert floor_coverage(pts, 0.5, 2.0) == 1.0
+    assert floor_coverage(pts[pts[:, 0] > 0], 0.5, 2.0) == pytest.approx(0.5)
+    assert floor_coverage(pts[np.hypot(pts[:, 0], pts[:, 1]) < 0.5], 0.5, 2.0) == 0.0
+
+
+def test_cloud_support_of_a_half_seen_and_a_misplaced_cylinder():
+    mesh = trimesh.creation.cylinder(radius=0.3, height=1.0, sections=64)
+    surface, _ = trimesh.sample.sample_surface(mesh, 4000, seed=0)
+    T = make_T(Rotation.from_euler("y", 90, degrees=True).as_matrix(), [0, 0, 0.5])
+    posed = apply(T, surface)
+    # the floor at z = 0 leaves the whole drum above it; the cloud sees its +y half
+    cloud = posed[posed[:, 1] > 0]
+    s = cloud_support(surface, T, cloud, np.eye(4), 0.02)
+    assert s["cloud_fit_fraction"] == 1.0 and s["cloud_fit_rmse_m"] < 0.02
+    assert s["cad_seen_fraction"] == pytest.approx(0.5, abs=0.05)
+    moved = cloud_support(surface, T, cloud + [0, 0.15, 0], np.eye(4), 0.02)
+    assert moved["cloud_fit_fraction"] < 0.5 and moved["cad_seen_fraction"] < 0.3
+    empty = cloud_support(surface, T, np.zeros((0, 3)), np.eye(4), 0.02)
+    assert empty["cloud_fit_rmse_m"] is None and empty["cad_seen_fraction"] == 0.0
