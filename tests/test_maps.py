@@ -131,3 +131,31 @@ def test_maps_without_regions_or_rates(tmp_path):
     assert len(regions) == 0
     assert cv2.imread(str(burial_map_png(t, regions, tmp_path / "m.png"))) is not None
     assert "barrel_05" in burial_map_html(t, regions, {}, tmp_path / "m.html").read_text()
+
+
+def _magenta_pixels(path) -> int:
+    """Pixels of the low-confidence edge colour (#d0008f) in a PNG."""
+    img = cv2.imread(str(path)).astype(int)
+    return int((np.abs(img - [0x8F, 0x00, 0xD0]).sum(axis=2) < 60).sum())
+
+
+def test_low_confidence_objects_are_drawn_apart_on_the_png(tmp_path):
+    t = map_table().assign(low_confidence=False)
+    regions = dive_regions(t, REPORT)
+    none = _magenta_pixels(burial_map_png(t, regions, tmp_path / "none.png"))
+    t.loc[[0, 3], "low_confidence"] = True
+    two = _magenta_pixels(burial_map_png(t, regions, tmp_path / "two.png"))
+    # the legend's triangle is there either way; two flagged objects on the predicted and
+    # error panels add four more
+    assert none > 0 and two > 2 * none
+
+
+def test_low_confidence_objects_have_their_own_layer_and_legend_in_html(tmp_path):
+    t = map_table().assign(low_confidence=[True, False, False, True, False, True])
+    text = burial_map_html(t, dive_regions(t, REPORT), {}, tmp_path / "m.html").read_text()
+    assert "predicted, low confidence" in text and "low confidence (do not trust)" in text
+    # barrel_00 and barrel_03 are flagged; barrel_05 failed and is drawn as no estimate
+    assert len(re.findall(r'"dashArray": "4 3"', text)) == 2
+    assert "barrel_00: 0.40 m (low confidence)" in text
+    assert "barrel_05: scale: too few frames" in text
+    assert "barrel_05: scale: too few frames (low confidence)" not in text

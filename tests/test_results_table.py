@@ -83,8 +83,9 @@ def test_table2_pools_instances_and_averages_burial_errors():
         "-",
     )
     md = table2_markdown(t2, "Dive d1")
-    assert "| multiview | foundpose | colmap | 0.217 | 0.283 | 0.417 | 7.0 | 0.070 |" in md
-    assert "| monocular | foundpose | - | 0.083 | 0.183 | 0.350 | - | - |" in md
+    assert "| multiview | all | foundpose | colmap | 0.217 | 0.283 | 0.417 | 7.0 | 0.070 |" in md
+    assert "| monocular | all | foundpose | - | 0.083 | 0.183 | 0.350 | - | - |" in md
+    assert len(t2) == 2  # no low_confidence column: no row of unflagged objects
 
 
 def test_pearson():
@@ -133,3 +134,40 @@ def test_run_results_table_writes_every_output(tmp_path):
     assert back["ar_mssd"].tolist() == pytest.approx(t2["ar_mssd"].tolist())
     assert outputs["table2_md"].read_text().startswith("### Dive d1")
     assert all(cv2.imread(str(outputs[k])) is not None for k in ("hist", "hist2d"))
+
+
+def test_table2_has_a_row_without_the_flagged_objects():
+    metrics = {
+        **METRICS,
+        "o4": metrics_doc(10, (0.1, 0.1, 0.1), (0.2, 0.2, 0.2), (0.1, 0.2, 0.3), est=0.9, gt=0.4),
+    }
+    t = metrics_table(metrics).assign(low_confidence=[False, False, True, True])
+    t2 = table2(t)
+    assert t2["objects"].tolist() == ["all", "all", "not flagged"]
+    everything, trusted = t2.iloc[1], t2.iloc[2]
+    assert everything.mean_burial_depth_error_m == pytest.approx((0.10 + 0.04 + 0.5) / 3)
+    assert trusted.mean_burial_depth_error_m == pytest.approx(0.07)
+    assert trusted.n_objects == 2 and trusted.n_instances == 40
+    assert trusted.ar_mssd == pytest.approx((10 * 0.5 + 30 * 0.4) / 40)
+    md = table2_markdown(t2)
+    assert "| multiview | not flagged (n = 2) | - | - | 0.325 | 0.425 | 0.625 | 7.0 |" in md
+    assert "Flagged low confidence (or without an estimate): 2." in md
+
+
+def test_run_results_table_takes_the_flags_from_the_dive_table(tmp_path):
+    paths = {oid: write_json(tmp_path / f"{oid}.json", m) for oid, m in METRICS.items()}
+    table = pd.DataFrame(
+        {
+            "object_id": ["o1", "o2", "o3"],
+            "backends": ["pose: foundpose; sfm: colmap"] * 3,
+            "low_confidence": [True, False, True],
+        }
+    )
+    table.to_csv(tmp_path / "burial.csv", index=False)
+    names = ("metrics", "table2", "table2_md", "hist", "hist2d")
+    outputs = {k: tmp_path / f"{k}.out" for k in names}
+    outputs.update(hist=tmp_path / "h.png", hist2d=tmp_path / "h2.png")
+    t2 = run_results_table(paths, tmp_path / "burial.csv", outputs)
+    assert pd.read_csv(outputs["metrics"])["low_confidence"].tolist() == [True, False, True]
+    assert t2.iloc[2].n_objects == 1
+    assert t2.iloc[2].mean_burial_depth_error_m == pytest.approx(0.04)

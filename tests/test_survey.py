@@ -7,6 +7,7 @@ other survey tests build on it.
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import cv2
@@ -23,7 +24,14 @@ from poseidon.burial import run_burial
 from poseidon.cad import load_registry
 from poseidon.io import write_json
 from poseidon.render import Renderer
-from poseidon.survey import COLUMNS, dive_table, run_dive_table, run_summary, to_geodataframe
+from poseidon.survey import (
+    COLUMNS,
+    dive_table,
+    read_table,
+    run_dive_table,
+    run_summary,
+    to_geodataframe,
+)
 from poseidon.transforms import apply, invert, make_T
 from poseidon.uncertainty import frame_subsets, run_uncertainty
 
@@ -250,6 +258,82 @@ def test_table_has_a_row_per_object_in_sheet_order(dive):
     assert (ok["tilt_deg"] > 70).all() and (ok["confidence"] > 0.5).all()
 
 
+EVIDENCE_KEYS = {
+    "n_inlier_hypotheses", "n_inlier_frames", "depth_spread_m", "depth_bootstrap_std_m",
+    "icp_depth_change_m", "scale_inlier_fraction", "scale_residual_median_m", "scale_rel_std",
+    "scale_depth_sigma_m", "rotation_inlier_fraction", "rotation_spread_rad", "camera_height_m",
+    "floor_coverage", "cad_seen_fraction", "cloud_fit_fraction", "cloud_fit_rmse_m",
+    "silhouette_fit_median", "frames_registered_fraction", "plane_rmse_m",
+    "plane_inlier_fraction",
+}  # fmt: skip
+
+
+def _strict_json(path: Path) -> dict:
+    """The file parsed with NaN and Infinity refused (they are not JSON)."""
+
+    def refuse(name):
+        raise ValueError(f"{path.name}: {name} in JSON")
+
+    return json.loads(Path(path).read_text(), parse_constant=refuse)
+
+
+def test_burial_json_holds_evidence_interval_and_flag(dive):
+    a = dive["a"]
+    b = _strict_json(a["burial"])
+    assert set(b["evidence"]) == EVIDENCE_KEYS
+    e = b["evidence"]
+    # a clean object: floor all round, the cloud on the posed CAD, 6 frames agreeing
+    assert e["floor_coverage"] == 1.0 and e["cloud_fit_fraction"] > 0.95
+    assert e["n_inlier_frames"] == 6 and e["depth_spread_m"] < 0.03
+    assert e["camera_height_m"] == pytest.approx(1.8, abs=0.02)  # views() puts them at 1.8 m
+    lo, hi = b["burial_depth_interval_m"]
+    assert lo < b["burial_depth_m"] < hi and lo <= 0.25 <= hi and hi - lo < 0.3
+    assert not b["low_confidence"] and 0.5 < b["confidence"] <= 1.0
+    pose = _strict_json(a["pose"])
+    assert len(pose["hypotheses"]) == pose["n_hypotheses"]
+    assert sum(h["inlier"] for h in pose["hypotheses"]) == pose["n_inliers"]
+
+
+def test_an_object_with_inconsistent_hypotheses_and_a_floor_laden_cloud_is_flagged(tmp_path):
+    p = object_results(tmp_path / "barrel_09", depth=0.3, seed=2)
+    hyps = json.loads(p["hypotheses"].read_text())
+    rng = np.random.default_rng(9)
+    for k, stem in enumerate(sorted(hyps["frames"])):
+        for j, h in enumerate(hyps["frames"][stem]):
+            if k >= 3 or j > 0:  # frames 4-6 and every other template: the wrong range
+                h["t"] = (np.asarray(h["t"]) * rng.uniform(1.3, 2.0)).tolist()
+    write_json(p["hypotheses"], hyps)
+    obj = o3d.io.read_point_cloud(str(p["clouds"]["cloud_object"]))
+    floor = np.asarray(o3d.io.read_point_cloud(str(p["clouds"]["cloud_floor"])).points)
+    near = floor[np.linalg.norm(floor[:, :2], axis=1) < 1.5 / 0.4][:3000]
+    _cloud(p["clouds"]["cloud_object"], np.vstack([np.asarray(obj.points), near]))
+    run_scale(p["hypotheses"], p["cameras"], p["clouds"], p["scale"], p["scaled"])
+    run_refine(p["hypotheses"], p["scale"], p["scaled"], p["cad"], p["pose"], REFINE)
+    b = run_burial(p["pose"], p["scaled"], p["cameras"], p["scale"], p["cad"], p["burial"])
+    e = b["evidence"]
+    assert e["scale_inlier_fraction"] < 0.3 and e["cloud_fit_fraction"] < 0.7
+    assert b["low_confidence"] and b["confidence"] < 0.5
+    assert b["predicted_error_m"] > 0.13
+
+
+def test_failed_object_is_flagged_without_numbers(dive):
+    t = dive_table(dive["report"], dive["files"])
+    assert t["low_confidence"].tolist() == [False, False, True, True]
+    assert t.iloc[2:][["confidence", "burial_depth_lo_m", "predicted_error_m"]].isna().all().all()
+    ok = t.iloc[:2]
+    assert (ok["burial_depth_lo_m"] < ok["burial_depth_m"]).all()
+    assert (ok["burial_depth_m"] < ok["burial_depth_hi_m"]).all()
+
+
+def test_old_burial_json_without_a_flag_is_refused(dive, tmp_path):
+    old = json.loads(Path(dive["files"]["barrel_01"]["burial"]).read_text())
+    del old["low_confidence"]
+    path = write_json(tmp_path / "burial.json", old)
+    files = {**dive["files"], "barrel_01": {"burial": str(path)}}
+    with pytest.raises(ValueError, match="barrel_01: burial.json has status ok but no low_conf"):
+        dive_table(dive["report"], files)
+
+
 def test_geopackage_reads_back_as_wgs84_points(dive, tmp_path):
     out = {
         k: tmp_path / n
@@ -268,11 +352,14 @@ def test_geopackage_reads_back_as_wgs84_points(dive, tmp_path):
     np.testing.assert_allclose(points.y, table["lat"][:3])
     assert gdf.geometry[3] is None or gdf.geometry[3].is_empty
     np.testing.assert_allclose(gdf["burial_depth_m"][:2], table["burial_depth_m"][:2])
+    assert gdf["low_confidence"].dtype == bool
+    assert gdf["low_confidence"].tolist() == table["low_confidence"].tolist()
     regions = pd.read_csv(out["reg"])
     assert regions["region"].tolist() == ["R1"] and regions["n_objects"][0] == 2
     assert regions["burial_depth_mean_m"][0] == pytest.approx(table["burial_depth_m"][:2].mean())
     csv = pd.read_csv(out["csv"])
     assert csv["object_id"].tolist() == table["object_id"].tolist()
+    assert read_table(out["csv"])["low_confidence"].tolist() == [False, False, True, True]
 
 
 def test_table_without_dump_years_or_regions(dive):

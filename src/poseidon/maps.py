@@ -7,6 +7,8 @@ standard deviation, a scale bar and a north arrow; with dump years, the implied 
 rates beside the basin's sediment-core rates. The HTML map (folium) shows the same points
 over web tiles; each popup holds the object's numbers and its QA picture, embedded in the
 file, so it can be moved alone (the browser fetches Leaflet and the tiles when online).
+Estimates flagged ``low_confidence`` are drawn apart on both maps (magenta-edged triangles on
+the PNG, dashed magenta rings in their own layer on the HTML map), each with a legend entry.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from matplotlib.patches import Ellipse  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 from poseidon.regions import EARTH_RADIUS_M, REFERENCE_RATES_CM_YR  # noqa: E402
+from poseidon.survey import read_regions, read_table, trusted  # noqa: E402
 
 MAP_CONF = {
     "depth_limits_m": None,
@@ -39,6 +42,9 @@ MAP_CONF = {
 M_PER_DEG = np.pi * EARTH_RADIUS_M / 180
 NO_ESTIMATE = {"marker": "x", "color": "0.4", "s": 30, "zorder": 3}
 NOT_LABELLED = {"marker": "o", "facecolors": "none", "edgecolors": "0.4", "s": 30, "zorder": 3}
+LOW_CONFIDENCE = {"marker": "^", "edgecolors": "#d0008f", "linewidths": 1.6, "s": 70, "zorder": 4}
+"""Estimates flagged low_confidence: triangles with a magenta edge, filled like the others."""
+LOW_CONFIDENCE_HTML = {"color": "#d0008f", "weight": 3, "dash_array": "4 3"}
 REGION_MARGIN_M = 30.0
 """Circles are drawn this far outside a region's outermost object."""
 
@@ -175,21 +181,37 @@ def label_objects(ax, table: pd.DataFrame) -> None:
         )
 
 
+def flagged(table: pd.DataFrame) -> pd.Series:
+    """Objects with an estimate that is flagged low_confidence."""
+    if "low_confidence" not in table:
+        return pd.Series(False, index=table.index)
+    return (table["status"] == "ok") & ~trusted(table["low_confidence"])
+
+
 def _panel(ax, table, column, norm, cmap, regions, title, extent, labels: bool) -> object:
-    """One map: points coloured by ``column``; crosses where there is no estimate, rings where
-    the object is not labelled."""
+    """One map: points coloured by ``column``, triangles where the estimate is flagged low
+    confidence; crosses where there is no estimate, rings where the object is not labelled."""
     lat0 = frame_map(ax, extent)
     has = table[column].notna()
+    low = flagged(table) & (column != "labelled_burial_depth_m")
     sc = ax.scatter(
-        table.loc[has, "lon"],
-        table.loc[has, "lat"],
-        c=table.loc[has, column],
+        table.loc[has & ~low, "lon"],
+        table.loc[has & ~low, "lat"],
+        c=table.loc[has & ~low, column],
         cmap=cmap,
         norm=norm,
         s=45,
         edgecolors="k",
         linewidths=0.5,
         zorder=3,
+    )
+    ax.scatter(
+        table.loc[has & low, "lon"],
+        table.loc[has & low, "lat"],
+        c=table.loc[has & low, column],
+        cmap=cmap,
+        norm=norm,
+        **LOW_CONFIDENCE,
     )
     failed = ~has & (table["status"] != "ok")
     if column == "labelled_burial_depth_m":
@@ -326,8 +348,20 @@ def burial_map_png(
         label="burial depth (m)",
     )
     n_failed = int((located["status"] != "ok").sum())
+    n_low = int(flagged(located).sum())
     handles = [
         Line2D([], [], marker="o", color="0.6", mec="k", ls="", label="object"),
+        Line2D(
+            [],
+            [],
+            marker=LOW_CONFIDENCE["marker"],
+            color="0.6",
+            mec=LOW_CONFIDENCE["edgecolors"],
+            mew=LOW_CONFIDENCE["linewidths"],
+            ms=8,
+            ls="",
+            label=f"low confidence ({n_low})",
+        ),
         Line2D([], [], ls="", label=f"no estimate ({n_failed})", **_legend(NO_ESTIMATE)),
         Line2D([], [], marker="o", color="red", mfc="none", ms=10, ls="", label="region"),
     ]
@@ -336,7 +370,7 @@ def burial_map_png(
         handles.insert(
             2, Line2D([], [], ls="", label=f"not labelled ({n})", **_legend(NOT_LABELLED))
         )
-    fig.legend(handles=handles, loc="outside lower center", ncol=4, fontsize=8, frameon=False)
+    fig.legend(handles=handles, loc="outside lower center", ncol=5, fontsize=8, frameon=False)
     if len(rates):
         reference = conf.get("reference_rates_cm_yr", REFERENCE_RATES_CM_YR)
         _rates_panel(fig.add_subplot(grid[1, :]), rates, reference)
@@ -365,9 +399,28 @@ def _fmt(value, digits=2, scale=1.0, unit="") -> str:
     return "–" if not np.isfinite(v) else f"{scale * v:.{digits}f}{unit}"
 
 
+def _is_low(row) -> bool:
+    """Whether a table row (itertuples) is an estimate flagged low_confidence."""
+    return row.status == "ok" and bool(getattr(row, "low_confidence", False))
+
+
+LEGEND_HTML = (
+    "<div style='position: fixed; bottom: 24px; left: 12px; z-index: 9999; background: white;"
+    " padding: 6px 8px; border: 1px solid #888; font-size: 12px'>"
+    "<svg width='16' height='16'><circle cx='8' cy='8' r='6' fill='#7fbf7f' stroke='black'/>"
+    "</svg> burial depth estimate<br>"
+    "<svg width='16' height='16'><circle cx='8' cy='8' r='6' fill='#7fbf7f' stroke='{low}'"
+    " stroke-width='3' stroke-dasharray='4 3'/></svg> low confidence (do not trust)<br>"
+    "<svg width='16' height='16'><circle cx='8' cy='8' r='6' fill='#777777' stroke='black'/>"
+    "</svg> no estimate</div>"
+)
+
+
 def popup_html(row, picture: str | None, width: int) -> str:
     """The popup of one object: its numbers and (a data URI of) its QA picture."""
     depth = _fmt(row.burial_depth_m, 2, 1, " m")
+    if np.isfinite(row.burial_depth_lo_m):
+        depth += f" ({row.burial_depth_lo_m:.2f}–{row.burial_depth_hi_m:.2f})"
     if np.isfinite(row.burial_depth_std_m):
         depth += f" ± {row.burial_depth_std_m:.2f} m"
     fields = [
@@ -377,7 +430,11 @@ def popup_html(row, picture: str | None, width: int) -> str:
         ("burial ratio", _fmt(row.burial_ratio)),
         ("buried volume", _fmt(row.buried_volume_fraction, 0, 100, " %")),
         ("tilt", _fmt(row.tilt_deg, 0, 1, "°")),
-        ("confidence", _fmt(row.confidence)),
+        (
+            "confidence",
+            _fmt(row.confidence) + (" (low: do not trust)" if _is_low(row) else ""),
+        ),
+        ("predicted error", _fmt(row.predicted_error_m, 2, 1, " m")),
         ("frames used", row.frames_used),
         ("labelled depth", _fmt(row.labelled_burial_depth_m, 2, 1, " m")),
         (
@@ -422,6 +479,7 @@ def burial_map_html(
         zoom_start=16,
     )
     predicted = folium.FeatureGroup(name="predicted burial depth").add_to(m)
+    flagged_group = folium.FeatureGroup(name="predicted, low confidence").add_to(m)
     labels = folium.FeatureGroup(name="labelled burial depth", show=False).add_to(m)
     circles = folium.FeatureGroup(name="regions").add_to(m)
     width = conf["thumbnail_px"]
@@ -429,19 +487,20 @@ def burial_map_html(
         picture = pictures.get(row.object_id)
         uri = thumbnail(picture, width) if picture and Path(picture).is_file() else None
         ok = np.isfinite(row.burial_depth_m)
+        low = _is_low(row)
         colour = scale(np.clip(row.burial_depth_m, vmin, vmax)) if ok else "#777777"
         tip = f"{row.object_id}: " + (f"{row.burial_depth_m:.2f} m" if ok else row.status)
+        edge = LOW_CONFIDENCE_HTML if low else {"color": "black", "weight": 1}
         folium.CircleMarker(
             [row.lat, row.lon],
             radius=8,
-            color="black",
-            weight=1,
             fill=True,
             fill_color=colour,
             fill_opacity=0.9,
-            tooltip=tip,
+            tooltip=tip + (" (low confidence)" if low else ""),
             popup=folium.Popup(popup_html(row, uri, width), max_width=width + 40),
-        ).add_to(predicted)
+            **edge,
+        ).add_to(flagged_group if low else predicted)
         if np.isfinite(row.labelled_burial_depth_m):
             folium.CircleMarker(
                 [row.lat, row.lon],
@@ -468,6 +527,9 @@ def burial_map_html(
             [r.lat, r.lon], radius=r.radius_m + 30.0, color="red", fill=False, tooltip=text
         ).add_to(circles)
     scale.add_to(m)
+    m.get_root().html.add_child(
+        folium.Element(LEGEND_HTML.replace("{low}", LOW_CONFIDENCE_HTML["color"]))
+    )
     folium.LayerControl(collapsed=False).add_to(m)
     m.fit_bounds(
         [
@@ -482,8 +544,6 @@ def burial_map_html(
 
 def run_maps(table_csv, regions_csv, pictures: dict, out_png, out_html, conf=None, title=""):
     """The maps stage: both maps of a dive from its burial.csv and regions.csv."""
-    from poseidon.survey import read_regions, read_table
-
     table, regions = read_table(table_csv), read_regions(regions_csv)
     burial_map_png(table, regions, out_png, conf, title)
     burial_map_html(table, regions, pictures, out_html, conf)

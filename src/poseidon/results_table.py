@@ -20,11 +20,12 @@ import pandas as pd  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 from poseidon.io import read_json  # noqa: E402
-from poseidon.survey import FLOAT_FORMAT  # noqa: E402
+from poseidon.survey import FLOAT_FORMAT, trusted  # noqa: E402
 
 AR = ("ar_vsd", "ar_mssd", "ar_mspd")
 TABLE2_COLUMNS = [
     "estimate_type",
+    "objects",
     "pose_backend",
     "reconstruction",
     "n_objects",
@@ -98,14 +99,34 @@ def _backend(backends: pd.Series, stage: str) -> str:
     return "+".join(sorted(names)) or "-"
 
 
-def table2(table: pd.DataFrame, backends: pd.Series | None = None) -> pd.DataFrame:
-    """The dive's Table 2: rows monocular (FoundPose top-1) and multiview, pooled recalls and
-    mean burial errors (meters; none for monocular, which has no burial estimate)."""
-    backends = pd.Series(dtype=object) if backends is None else backends
+def _multiview(table: pd.DataFrame, backends: pd.Series, objects: str) -> dict:
     burial = table["abs_burial_depth_error_m"].dropna()
+    return {
+        "estimate_type": "multiview",
+        "objects": objects,
+        "pose_backend": _backend(backends, "pose"),
+        "reconstruction": _backend(backends, "sfm"),
+        "n_objects": len(table),
+        "n_instances": int(table["n_instances"].sum()),
+        **_pooled(table, "multiview"),
+        "mean_burial_depth_error_m": float(burial.mean()) if len(burial) else float("nan"),
+        "mean_burial_ratio_error": float(table["burial_ratio_error"].dropna().mean())
+        if len(burial)
+        else float("nan"),
+        "n_burial_estimates": len(burial),
+    }
+
+
+def table2(table: pd.DataFrame, backends: pd.Series | None = None) -> pd.DataFrame:
+    """The dive's Table 2: rows monocular (FoundPose top-1), multiview over all objects and
+    multiview over the objects not flagged ``low_confidence`` (where ``table`` has the flag;
+    objects without an estimate count as flagged), pooled recalls and mean burial errors
+    (meters; none for monocular, which has no burial estimate)."""
+    backends = pd.Series(dtype=object) if backends is None else backends
     common = {"n_objects": len(table), "n_instances": int(table["n_instances"].sum())}
     mono = {
         "estimate_type": "monocular",
+        "objects": "all",
         "pose_backend": _backend(backends, "pose"),
         "reconstruction": "-",
         **common,
@@ -114,19 +135,10 @@ def table2(table: pd.DataFrame, backends: pd.Series | None = None) -> pd.DataFra
         "mean_burial_ratio_error": float("nan"),
         "n_burial_estimates": 0,
     }
-    multi = {
-        "estimate_type": "multiview",
-        "pose_backend": _backend(backends, "pose"),
-        "reconstruction": _backend(backends, "sfm"),
-        **common,
-        **_pooled(table, "multiview"),
-        "mean_burial_depth_error_m": float(burial.mean()) if len(burial) else float("nan"),
-        "mean_burial_ratio_error": float(table["burial_ratio_error"].dropna().mean())
-        if len(burial)
-        else float("nan"),
-        "n_burial_estimates": len(burial),
-    }
-    return pd.DataFrame([mono, multi], columns=TABLE2_COLUMNS)
+    rows = [mono, _multiview(table, backends, "all")]
+    if "low_confidence" in table:
+        rows.append(_multiview(table[trusted(table["low_confidence"])], backends, "not flagged"))
+    return pd.DataFrame(rows, columns=TABLE2_COLUMNS)
 
 
 def table2_markdown(t2: pd.DataFrame, title: str = "") -> str:
@@ -137,15 +149,16 @@ def table2_markdown(t2: pd.DataFrame, title: str = "") -> str:
 
     lines = [f"### {title}", ""] if title else []
     lines += [
-        "| Estimate type | Pose backend | Reconstruction | AR_VSD (↑) | AR_MSSD (↑) | AR_MSPD (↑) "
-        "| Mean burial depth error (cm) (↓) | Mean burial depth ratio error (↓) |",
-        "|---|---|---|---|---|---|---|---|",
+        "| Estimate type | Objects | Pose backend | Reconstruction | AR_VSD (↑) | AR_MSSD (↑) "
+        "| AR_MSPD (↑) | Mean burial depth error (cm) (↓) | Mean burial depth ratio error (↓) |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in t2.itertuples():
+        objects = r.objects if r.objects == "all" else f"{r.objects} (n = {r.n_objects})"
         lines.append(
-            f"| {r.estimate_type} | {r.pose_backend} | {r.reconstruction} | {f(r.ar_vsd)} | "
-            f"{f(r.ar_mssd)} | {f(r.ar_mspd)} | {f(r.mean_burial_depth_error_m, 1, 100)} | "
-            f"{f(r.mean_burial_ratio_error)} |"
+            f"| {r.estimate_type} | {objects} | {r.pose_backend} | {r.reconstruction} | "
+            f"{f(r.ar_vsd)} | {f(r.ar_mssd)} | {f(r.ar_mspd)} | "
+            f"{f(r.mean_burial_depth_error_m, 1, 100)} | {f(r.mean_burial_ratio_error)} |"
         )
     n = t2.iloc[0]
     lines += [
@@ -153,6 +166,11 @@ def table2_markdown(t2: pd.DataFrame, title: str = "") -> str:
         f"Labelled objects: {n.n_objects}; labelled frames (instances): {n.n_instances}; "
         f"objects with a burial estimate: {t2.iloc[1].n_burial_estimates}.",
     ]
+    if len(t2) > 2:
+        lines[-1] += (
+            f" Flagged low confidence (or without an estimate): "
+            f"{n.n_objects - t2.iloc[2].n_objects}."
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -235,9 +253,13 @@ def run_results_table(
     title: str = "",
 ) -> pd.DataFrame:
     """The results_table stage: write ``outputs`` metrics (metrics.csv), table2 (csv),
-    table2_md, hist (Figure 12) and hist2d (Figure 13)."""
+    table2_md, hist (Figure 12) and hist2d (Figure 13). The dive table's ``low_confidence``
+    (an object missing from it counts as flagged) joins metrics.csv and splits Table 2."""
     table = metrics_table({oid: read_json(p) for oid, p in metrics.items()})
-    dive = pd.read_csv(burial_csv, dtype={"object_id": str})
+    dive = pd.read_csv(burial_csv, dtype={"object_id": str, "low_confidence": str})
+    if "low_confidence" in dive:
+        ok = dict(zip(dive["object_id"], trusted(dive["low_confidence"]), strict=True))
+        table["low_confidence"] = [not ok.get(o, False) for o in table["object_id"]]
     table.to_csv(outputs["metrics"], index=False, float_format=FLOAT_FORMAT)
     labelled = dive[dive["object_id"].isin(table["object_id"])]
     t2 = table2(table, labelled["backends"])

@@ -31,12 +31,16 @@ COLUMNS = [
     "cad_model",
     "status",
     "burial_depth_m",
+    "burial_depth_lo_m",
+    "burial_depth_hi_m",
     "burial_depth_std_m",
     "burial_ratio",
     "buried_volume_fraction",
     "oriented_height_m",
     "tilt_deg",
     "confidence",
+    "low_confidence",
+    "predicted_error_m",
     "frames_used",
     "backends",
     "labelled_burial_depth_m",
@@ -47,12 +51,25 @@ COLUMNS = [
     "burial_rate_max_cm_yr",
     "burial_rate_std_cm_yr",
 ]
-"""Columns of burial.csv; lengths in meters, tilt (axis from the floor normal) in degrees."""
+"""Columns of burial.csv; lengths in meters, tilt (axis from the floor normal) in degrees.
+``burial_depth_lo_m``/``_hi_m``: the interval of burial.json; ``low_confidence``: true where
+the object's predicted error exceeds the calibrated threshold, and for every row without an
+estimate (nothing in it to trust)."""
 FLOAT_FORMAT = "%.10g"
 """CSV numbers: ten significant digits (0.1 mm at 1 km, 1e-7 degrees of latitude)."""
 REGION_COLUMNS = ["region", "region_name", "n_objects", "n_estimated", "lat", "lon", "radius_m"]
 """The first columns of regions.csv (see :func:`poseidon.regions.region_stats`)."""
 MEASURES = ("burial_depth_m", "burial_ratio", "buried_volume_fraction", "oriented_height_m")
+
+
+def trusted(values: pd.Series) -> pd.Series:
+    """Rows of a ``low_confidence`` column that are not flagged: false there (as written or
+    read back, ``False``/``"False"``/0); an empty cell counts as flagged."""
+
+    def ok(v) -> bool:
+        return str(v).strip().lower() in ("false", "0", "0.0")
+
+    return values.map(ok).astype(bool)
 
 
 def _float(value) -> float:
@@ -87,6 +104,11 @@ def object_row(
 ) -> dict:
     """The table row of one object from its files (``source``: its row of objects.csv)."""
     ok = burial.get("status") == "ok"
+    if ok and burial.get("low_confidence") is None:
+        raise ValueError(
+            f"{object_id}: burial.json has status ok but no low_confidence (written by an older "
+            "version of the burial stage: rerun it)"
+        )
     row = {
         "object_id": object_id,
         "lat": _float(source.get("lat")),
@@ -95,12 +117,17 @@ def object_row(
         "cad_model": burial.get("cad_model") or source.get("cad_model"),
         "status": burial.get("status", "burial: no status"),
         "confidence": _float(burial.get("confidence")) if ok else float("nan"),
+        "low_confidence": bool(burial.get("low_confidence")) if ok else True,
+        "predicted_error_m": _float(burial.get("predicted_error_m")) if ok else float("nan"),
         "frames_used": burial.get("frames_registered"),
         "backends": backends(masks, hypotheses, cameras),
     }
     for key in MEASURES:
         row[key] = _float(burial.get(key)) if ok else float("nan")
     row["tilt_deg"] = _float(burial.get("tilt_deg")) if ok else float("nan")
+    lo, hi = burial.get("burial_depth_interval_m") or (None, None)
+    row["burial_depth_lo_m"] = _float(lo) if ok else float("nan")
+    row["burial_depth_hi_m"] = _float(hi) if ok else float("nan")
     if uncertainty is not None:
         row["burial_depth_std_m"] = _float(uncertainty.get("burial_depth_std_m"))
     if gt is not None and gt.get("burial_depth_m") is not None:
@@ -150,6 +177,7 @@ def dive_table(report: Mapping, files: Mapping[str, Mapping[str, str]], conf=Non
     table["dive"] = report.get("dive")
     table["backends"] = table["backends"].fillna("")
     table["frames_used"] = table["frames_used"].astype("Int64")
+    table["low_confidence"] = ~trusted(table["low_confidence"])
     table = assign_regions(table, conf["region_distance_m"], conf["min_region_objects"])
     settings = report.get("settings", {})
     if settings.get("dump_years"):
@@ -180,6 +208,7 @@ def read_table(path: Path) -> pd.DataFrame:
     for col in text:
         table[col] = table[col].fillna("")
     table["frames_used"] = table["frames_used"].astype("Int64")
+    table["low_confidence"] = ~trusted(table["low_confidence"])
     return table
 
 
