@@ -10,7 +10,10 @@ offline backends of config/config.yaml), then scores every object:
 - segmentation (issue 5): mean Dice of the masks against the true visible masks;
 - aggregation (issue 7): burial depth and ratio errors and AR_MSSD of the final poses, with
   ICP (the workflow's files) and without it (refine_pose, burial and evaluate rerun here with
-  ``icp: false`` on the same upstream files).
+  ``icp: false`` on the same upstream files);
+- trust (issue 14): the scale's error against the similarity of the true cameras, each
+  object's predicted error and low_confidence flag, the recall of errors above 10 cm, the
+  share of flagged objects with errors below 5 cm and the mean error of the unflagged.
 
     .venv/bin/python benchmarks/eval_workflow.py --difficulty normal --seeds 0-9 --work /tmp/ev
     .venv/bin/python benchmarks/eval_workflow.py --work /tmp/ev --score-only  # rescore
@@ -35,11 +38,13 @@ from eval_reconstruct import seeds as parse_seeds  # noqa: E402
 from eval_segment import score_object as score_masks  # noqa: E402
 
 from poseidon.aggregate import cad_for, run_refine  # noqa: E402
+from poseidon.align import align_cameras  # noqa: E402
 from poseidon.burial import run_burial  # noqa: E402
 from poseidon.cad import load_registry  # noqa: E402
 from poseidon.io import read_json, write_json  # noqa: E402
 from poseidon.scoring import run_evaluate  # noqa: E402
 from poseidon.synth import build_scene, generate_dive, plan_dive  # noqa: E402
+from poseidon.transforms import invert  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 SNAKEMAKE = str(Path(sys.executable).with_name("snakemake"))
@@ -99,6 +104,26 @@ def without_icp(res: Path, dive_obj: Path, cad, conf: dict) -> dict:
     )  # fmt: skip
 
 
+def scale_error(res: Path, dive_obj: Path) -> float | None:
+    """``s / s_true - 1``, s_true the scale of the similarity from the reconstruction's
+    cameras onto the true ones."""
+    sc = read_json(res / "scale.json")
+    if sc.get("s") is None:
+        return None
+    cams, gt = read_json(res / "cameras.json"), read_json(dive_obj / "gt.json")
+    stems = sorted(set(cams["frames"]) & set(gt["frames"]))
+    T_est = np.array([cams["frames"][k]["T_cam2world"] for k in stems])
+    T_true = np.array([invert(np.array(gt["frames"][k]["T_floor2cam"])) for k in stems])
+    return float(sc["s"] / align_cameras(T_est, T_true)[0] - 1.0)
+
+
+def trust_figures(burial: dict, prefix: str = "") -> dict:
+    return {
+        f"{prefix}predicted_err_m": burial.get("predicted_error_m"),
+        f"{prefix}low_confidence": burial.get("low_confidence"),
+    }
+
+
 def burial_figures(metrics: dict, prefix: str = "") -> dict:
     b = metrics.get("burial") or {}
     err, ratio = b.get("depth_error_m"), b.get("ratio_error")
@@ -122,13 +147,17 @@ def score_object(args, dive: Path, spec, registry, conf) -> dict:
         n_images = len(list((res / "images").glob("*.png")))  # not .snakemake_timestamp
         rec = score_reconstruction(res, dive_obj, scene, n_images)
         row.update({k: v for k, v in rec.items() if k != "model"})
+    if (res / "scale.json").exists():
+        row["scale_err"] = scale_error(res, dive_obj)
     if (res / "metrics.json").exists():
         metrics = read_json(res / "metrics.json")
         row.update(burial_figures(metrics))
+        row.update(trust_figures(burial))
         row["mono_ar_mssd"] = metrics["monocular"]["top1"]["ar_mssd"]
         if row["status"] == "ok":
             cad = cad_for({"cad_model": spec.model, "cad_path": ""})
             row.update(burial_figures(without_icp(res, dive_obj, cad, conf), "noicp_"))
+            row.update(trust_figures(read_json(res / "no_icp" / "burial.json"), "noicp_"))
     return row
 
 
@@ -138,6 +167,25 @@ def mean(rows: list[dict], key: str, fail_value: float | None = None) -> str:
         vals = [fail_value if v is None else v for v in vals]
     vals = [v for v in vals if v is not None]
     return f"{np.mean(vals):.4f} (n={len(vals)})" if vals else "-"
+
+
+def trust_report(rows: list[dict], prefix: str = "") -> dict:
+    """Flags against errors: recall of errors > 10 cm, flagged objects with errors < 5 cm,
+    the unflagged objects' mean and largest error (objects that failed count as flagged)."""
+    err = [(r.get(f"{prefix}depth_err_m"), r.get(f"{prefix}low_confidence")) for r in rows]
+    err = [(e, bool(f)) for e, f in err if e is not None]
+    big = [f for e, f in err if e > 0.10]
+    flagged = [e for e, f in err if f]
+    kept = [e for e, f in err if not f]
+    return {
+        f"{prefix}n_flagged": f"{len(flagged)}/{len(err)}",
+        f"{prefix}recall_err_above_10cm": f"{sum(big)}/{len(big)}",
+        f"{prefix}flagged_err_below_5cm": f"{sum(e < 0.05 for e in flagged)}/{len(flagged)}",
+        f"{prefix}mean_depth_err_unflagged_m": f"{np.mean(kept):.4f} (n={len(kept)})"
+        if kept
+        else "-",
+        f"{prefix}max_depth_err_unflagged_m": f"{max(kept):.4f}" if kept else "-",
+    }
 
 
 def report(rows: list[dict]) -> dict:
@@ -173,14 +221,34 @@ def report(rows: list[dict]) -> dict:
         "noicp_mean_depth_err_m": mean(ok, "noicp_depth_err_m"),
         "noicp_mean_ratio_err": mean(ok, "noicp_ratio_err"),
         "noicp_mean_ar_mssd_final": mean(ok, "noicp_ar_mssd"),
+        "max_depth_err_m": max(
+            (r["depth_err_m"] for r in ok if r.get("depth_err_m") is not None), default=None
+        ),
+        "icp_worse_than_noicp_by_2cm": sum(
+            1
+            for r in ok
+            if r.get("depth_err_m") is not None
+            and r.get("noicp_depth_err_m") is not None
+            and r["depth_err_m"] > r["noicp_depth_err_m"] + 0.02
+        ),
+        "median_abs_scale_err": median_abs(rows, "scale_err", 50),
+        "p90_abs_scale_err": median_abs(rows, "scale_err", 90),
+        **trust_report(ok),
+        **trust_report(ok, "noicp_"),
     }
+
+
+def median_abs(rows: list[dict], key: str, q: float) -> float | None:
+    vals = [abs(r[key]) for r in rows if r.get(key) is not None]
+    return float(np.percentile(vals, q)) if vals else None
 
 
 COLUMNS = [
     "dive", "object", "model", "status", "registered", "cam_rms", "focal_err", "reproj_px",
     "dense_ratio", "dense_med", "coverage", "precision", "recall", "precision_cam", "refine_deg",
     "dice", "depth_err_m",
-    "noicp_depth_err_m", "ratio_err", "ar_mssd", "noicp_ar_mssd", "mono_ar_mssd",
+    "noicp_depth_err_m", "ratio_err", "ar_mssd", "noicp_ar_mssd", "mono_ar_mssd", "scale_err",
+    "predicted_err_m", "low_confidence",
 ]  # fmt: skip
 
 

@@ -308,28 +308,30 @@ burial:
   # Confidence (poseidon.confidence): the predicted error (m) is the sum of these weights
   # times their terms; an object whose predicted error exceeds threshold_m is flagged
   # low_confidence, and its confidence 1 / (1 + (error / threshold_m)^2) is below 0.5.
-  # Fitted by benchmarks/calibrate_confidence.py (see benchmarks/figures/README.md for what on).
+  # Fitted by benchmarks/calibrate_confidence.py on 8 synthetic objects (hard seeds 5-6,
+  # 2 objects each, ICP on and off), reported on normal seed 4: see
+  # benchmarks/figures/calibrate_confidence.json. Refit on the full evaluations.
   confidence:
     weights:
       # Robust std of the depths of the inlier hypotheses (m per m).
-      depth_spread: 0.5
+      depth_spread: 0.54
       # |depth after ICP - depth of the monocular poses alone| (m per m).
-      icp_depth_change: 0.5
+      icp_depth_change: 0.46
       # Frame-bootstrap std of the scale times its lever on the depth (m per m).
-      scale_depth_sigma: 1.0
+      scale_depth_sigma: 0.077
       # RMS of the floor plane's inliers (m per m).
-      plane_rmse: 1.0
+      plane_rmse: 0.44
       # Fraction of the 12 sectors around the object without floor points (m per unit).
-      floor_gap: 0.05
+      floor_gap: 0.097
       # Fraction of object-cloud points farther than support_tol_m from the posed CAD.
-      cloud_unexplained: 0.05
+      cloud_unexplained: 0.042
       # Fraction of the posed CAD above the floor with no cloud point near it.
       cad_unseen: 0.0
       # Fractions of the scale inliers left out of the rotation average, and of the
       # hypotheses left out of the scale.
       rotation_outliers: 0.0
-      scale_outliers: 0.1
-    threshold_m: 0.13
+      scale_outliers: 0.089
+    threshold_m: 0.107
   # Random seed of the plane RANSAC and the bootstrap.
   seed: 0
 

@@ -42,9 +42,10 @@ CONFIDENCE_CONF = {
     },
     "threshold_m": 0.13,
 }
-"""Defaults before calibration: meters of error per meter of spread, ICP shift, scale or plane
-scatter; 5 cm for a floor seen on no side or a cloud the CAD does not explain at all, 10 cm
-for a scale fitted on none of the hypotheses. config.yaml holds the fitted values."""
+"""Priors of the calibration (benchmarks/calibrate_confidence.py shrinks its fit towards
+them): meters of error per meter of spread, ICP shift, scale or plane scatter; 5 cm for a
+floor seen on no side or a cloud the CAD does not explain at all, 10 cm for a scale fitted on
+none of the hypotheses. config.yaml holds the fitted values the workflow uses."""
 
 
 def terms(evidence: Mapping) -> dict:
