@@ -146,6 +146,13 @@ def _downsample(points: np.ndarray, n_max: int, seed: int) -> np.ndarray:
     return points[np.random.default_rng(seed).choice(len(points), n_max, replace=False)]
 
 
+def _finite_median(values: np.ndarray) -> float | None:
+    """Median of the finite values (an ICP that stopped at once has no RMSE); None if none."""
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    return float(np.median(v)) if len(v) else None
+
+
 def _icp(poses: np.ndarray, cad: CadModel, scaled_dir: Path, conf: dict, result: dict):
     """ICP of ``poses`` against the scaled object cloud; None (the reason in ``result``)
     where the cloud is too small."""
@@ -204,7 +211,7 @@ def run_refine(
                 {
                     "icp_kept": int(used.sum()),
                     "icp_cost_best_m2": float(refined.costs.min()),
-                    "icp_median_rmse_m": float(np.median(refined.rmse)),
+                    "icp_median_rmse_m": _finite_median(refined.rmse),
                     "icp_axial_locked": int(np.sum(refined.axial_undone > 0)),
                     "icp_axial_undone_median_m": float(np.median(refined.axial_undone)),
                 }
