@@ -285,6 +285,17 @@ refine_pose:
   icp_max_points: 5000
   # ICP is skipped when the object cloud has fewer points than this.
   min_cloud_points: 50
+  # ICP is local: from a wrong start it settles in a wrong fit (a half-buried upright barrel
+  # started at 45 degrees fits as one lying down, 36 cm shallower). Every result is scored by
+  # one cost, the mean squared distance of all cloud points to the posed CAD, each capped at
+  # icp_cost_tau_m (m); only results within 1 + icp_cost_margin of the best are averaged.
+  icp_cost_tau_m: 0.05
+  icp_cost_margin: 0.5
+  # Along a continuous symmetry axis only the object's end faces pin its position: where
+  # fewer than icp_axial_min_points cloud points lie within icp_axial_tol_m (m) of them,
+  # ICP's motion along the axis is undone (the monocular position is kept).
+  icp_axial_min_points: 30
+  icp_axial_tol_m: 0.02
   # RANSAC inlier threshold of the rotation averaging (rad).
   rotation_threshold_rad: 0.2
   # Random seed (CAD sampling, cloud thinning).
@@ -302,7 +313,41 @@ burial:
   min_floor_points: 50
   # Fewer registered frames than this: status "too few registered frames".
   min_frames: 3
-  # Random seed of the plane RANSAC.
+  # Evidence (burial.json "evidence"): posed CAD and object cloud "see" each other within
+  # this distance (m); frames resampled to measure the spread of the inlier hypotheses.
+  support_tol_m: 0.02
+  bootstrap: 200
+  # burial_depth_interval_m is the depth -+ interval_z sigma (1.645: 90 %), sigma from that
+  # spread and the predicted error below.
+  interval_z: 1.645
+  # Confidence (poseidon.confidence): the predicted error (m) is the sum of these weights
+  # times their terms; an object whose predicted error exceeds threshold_m is flagged
+  # low_confidence, and its confidence 1 / (1 + (error / threshold_m)^2) is below 0.5.
+  # Fitted by benchmarks/calibrate_confidence.py on 8 synthetic objects (hard seeds 5-6,
+  # 2 objects each, ICP on and off), reported on normal seed 4: see
+  # benchmarks/figures/calibrate_confidence.json. Refit on the full evaluations.
+  confidence:
+    weights:
+      # Robust std of the depths of the inlier hypotheses (m per m).
+      depth_spread: 0.54
+      # |depth after ICP - depth of the monocular poses alone| (m per m).
+      icp_depth_change: 0.46
+      # Frame-bootstrap std of the scale times its lever on the depth (m per m).
+      scale_depth_sigma: 0.077
+      # RMS of the floor plane's inliers (m per m).
+      plane_rmse: 0.44
+      # Fraction of the 12 sectors around the object without floor points (m per unit).
+      floor_gap: 0.097
+      # Fraction of object-cloud points farther than support_tol_m from the posed CAD.
+      cloud_unexplained: 0.042
+      # Fraction of the posed CAD above the floor with no cloud point near it.
+      cad_unseen: 0.0
+      # Fractions of the scale inliers left out of the rotation average, and of the
+      # hypotheses left out of the scale.
+      rotation_outliers: 0.0
+      scale_outliers: 0.089
+    threshold_m: 0.107
+  # Random seed of the plane RANSAC and the bootstrap.
   seed: 0
 
 # --- evaluate: scores against gt.json where an object has labels (paper section 4) ---

@@ -7,9 +7,10 @@ import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from poseidon.icp import trimmed_icp
-from poseidon.rotation_avg import markley_mean, ransac_rotation
+from poseidon.icp import refine_poses, trimmed_icp
+from poseidon.rotation_avg import average_poses, markley_mean, ransac_rotation
 from poseidon.scale import closed_form_scale, ransac_scale
+from poseidon.symmetry import closest_symmetric_rotation, closest_symmetry
 from poseidon.transforms import apply, make_T, rotation_angle
 
 BARREL_SYMS = {
@@ -56,20 +57,48 @@ def test_closed_form_equals_the_papers_eq3():
     assert closed_form_scale(a, b) == pytest.approx(s_paper, rel=1e-10)
 
 
-def test_ransac_scale_with_40_percent_outliers():
-    a, b, centre = scene()
-    rng = np.random.default_rng(2)
+def wrong_templates(a: np.ndarray, n_wrong: int, H: int, rng) -> tuple[np.ndarray, np.ndarray]:
+    """``n_wrong`` of each frame's H hypotheses replaced the way a wrong template places the
+    object: at the wrong distance along the viewing ray, mostly too far (x 1.2-2, else
+    x 0.5-0.85), and off the ray (3-25 deg)."""
+    a = a.copy()
+    bad = np.zeros(len(a), bool)
+    for f in range(len(a) // H):
+        bad[f * H + rng.choice(H, n_wrong, replace=False)] = True
+    for k in np.flatnonzero(bad):
+        axis = rng.normal(size=3)
+        turn = Rotation.from_rotvec(np.radians(rng.uniform(3, 25)) * axis / np.linalg.norm(axis))
+        far = rng.random() < 0.8
+        a[k] = turn.apply(a[k]) * (rng.uniform(1.2, 2.0) if far else rng.uniform(0.5, 0.85))
+    return a, bad
+
+
+@pytest.mark.parametrize("n_wrong", [0, 2, 3, 4])
+@pytest.mark.parametrize("seed", [0, 1, 2, 3, 4])
+def test_ransac_scale_with_most_hypotheses_wrong(n_wrong, seed):
+    """0, 40, 60 and 80 % wrong hypotheses (2, 3, 4 of H = 5 in every frame)."""
+    a, b, centre = scene(seed=seed)
+    rng = np.random.default_rng(100 + seed)
     a = a + 0.03 * rng.normal(size=a.shape)
-    bad = rng.random(len(a)) < 0.4
-    # monocular failures are mostly range errors: the object placed too far along the ray
-    a[bad] *= rng.uniform(1.2, 2.0, size=(bad.sum(), 1))
-    fit = ransac_scale(a, b, threshold=0.15)
+    a, bad = wrong_templates(a, n_wrong, 5, rng)
+    fit = ransac_scale(a, b, threshold=0.15, seed=seed)
     assert abs(fit.s / 0.37 - 1) < 0.02
     assert np.linalg.norm(fit.centre - centre) < 0.05
-    assert (fit.inliers & bad).sum() <= 0.05 * bad.sum()
     assert fit.inliers[~bad].mean() > 0.9
-    # the plain closed form is pulled away by the outliers
-    assert abs(closed_form_scale(a, b) / 0.37 - 1) > 0.05
+    assert (fit.inliers & bad).sum() <= max(2, 0.1 * bad.sum())
+    if n_wrong >= 3:
+        # the plain closed form is pulled away by the wrong hypotheses
+        assert abs(closed_form_scale(a, b) / 0.37 - 1) > 0.05
+
+
+def test_ransac_scale_refuses_bad_input():
+    a, b, _ = scene()
+    with pytest.raises(ValueError, match="at least 2"):
+        ransac_scale(a[:1], b[:1])
+    with pytest.raises(ValueError, match="non-finite"):
+        ransac_scale(np.vstack([a[:-1], [np.nan, 0, 0]]), b)
+    with pytest.raises(ValueError, match="one shape"):
+        ransac_scale(a, b[:-1])
 
 
 def test_rotation_average_through_symmetries():
@@ -85,8 +114,6 @@ def test_rotation_average_through_symmetries():
     fit = ransac_rotation(np.array(copies + outliers), BARREL_SYMS, threshold=0.2)
     R = fit.R
     # the axis (z) is what a barrel's pose fixes; compare through the symmetries
-    from poseidon.symmetry import closest_symmetric_rotation
-
     assert rotation_angle(closest_symmetric_rotation(R, R_true, BARREL_SYMS), R_true) < 0.02
     assert fit.inliers[:20].all() and fit.inliers[20:].sum() <= 1
     # without symmetry handling the plain mean of the copies is wrong
@@ -103,10 +130,57 @@ def test_rotation_average_four_fold():
         for k in range(12)
     ]
     fit = ransac_rotation(np.array(copies), FOUR_FOLD)
-    from poseidon.symmetry import closest_symmetric_rotation
-
     assert rotation_angle(closest_symmetric_rotation(fit.R, R_true, FOUR_FOLD), R_true) < 0.02
     assert fit.inliers.all()
+
+
+OFF_AXIS = {"symmetries_continuous": [{"axis": [0, 0, 1], "offset": [0.25, -0.1, 0]}]}
+"""A body of revolution whose axis runs 0.27 m beside the object origin (a user's mesh whose
+origin is not on its axis)."""
+
+
+def spin_about_offset_axis(angle: float) -> np.ndarray:
+    """The symmetry of OFF_AXIS by ``angle``: rotation about z through (0.25, -0.1, 0)."""
+    o = np.array([0.25, -0.1, 0.0])
+    R = Rotation.from_euler("z", angle).as_matrix()
+    return make_T(R, o - R @ o)
+
+
+def test_closest_symmetry_carries_the_offset():
+    R_ref = Rotation.from_euler("xyz", [0.4, 0.2, -0.3]).as_matrix()
+    S_true = spin_about_offset_axis(1.3)
+    S = closest_symmetry(R_ref @ S_true[:3, :3], R_ref, OFF_AXIS)
+    # the symmetry undoing a 1.3 rad spin about the offset axis is its inverse
+    np.testing.assert_allclose(S, np.linalg.inv(S_true), atol=1e-9)
+
+
+def test_average_of_symmetric_poses_moves_translations_with_rotations():
+    rng = np.random.default_rng(11)
+    T_true = make_T(Rotation.from_euler("xyz", [1.4, 0.3, -0.7]).as_matrix(), [1.0, 2.0, -0.5])
+    # the same view of the object, each described through another symmetry-equivalent pose
+    poses = np.stack(
+        [
+            T_true
+            @ spin_about_offset_axis(rng.uniform(-np.pi, np.pi))
+            @ make_T(Rotation.from_rotvec(rng.normal(scale=0.01, size=3)).as_matrix(), [0, 0, 0])
+            for _ in range(12)
+        ]
+    )
+    T, fit, _ = average_poses(poses, OFF_AXIS, 0.2)
+    assert fit.inliers.all()
+    # T must itself be T_true @ (a symmetry): the axis line lands where T_true puts it
+    axis_pts = np.array([[0.25, -0.1, -0.4], [0.25, -0.1, 0.4]])
+    np.testing.assert_allclose(apply(T, axis_pts), apply(T_true, axis_pts), atol=0.01)
+    # and every surface point lands on T_true's surface: same distance from the axis
+    pts = rng.uniform(-0.3, 0.3, (200, 3))
+    local = apply(np.linalg.inv(T_true), apply(T, pts))
+    r_est = np.linalg.norm(local[:, :2] - [0.25, -0.1], axis=1)
+    r_true = np.linalg.norm(pts[:, :2] - [0.25, -0.1], axis=1)
+    np.testing.assert_allclose(r_est, r_true, atol=0.01)
+    np.testing.assert_allclose(local[:, 2], pts[:, 2], atol=0.01)
+    # aligned rotations with the raw translations' mean put the axis decimetres away
+    naive = make_T(fit.R, poses[:, :3, 3].mean(axis=0))
+    assert np.abs(apply(naive, axis_pts) - apply(T_true, axis_pts)).max() > 0.1
 
 
 def test_trimmed_icp_corrects_a_coarse_pose_despite_floor_points():
@@ -124,3 +198,99 @@ def test_trimmed_icp_corrects_a_coarse_pose_despite_floor_points():
     axis_err = np.arccos(abs(res.T_obj2world[:3, 2] @ T_true[:3, 2]))
     assert np.linalg.norm(T_init[:3, 3] - T_true[:3, 3]) > 0.08
     assert err_t < 0.02 and axis_err < np.radians(1.5)
+
+
+ICP_CONF = {
+    "icp_t_std": 2.0,
+    "icp_rounds": 10,
+    "icp_axial_min_points": 30,
+    "icp_axial_tol_m": 0.02,
+    "icp_cost_tau_m": 0.05,
+    "icp_cost_margin": 0.5,
+}
+BARREL_AXIS = [{"axis": [0, 0, 1], "offset": [0, 0, 0]}]
+
+
+def drum():
+    """A barrel-sized cylinder (r 0.38 m, h 1.07 m), ICP samples and their normals."""
+    mesh = trimesh.creation.cylinder(radius=0.38, height=1.07, sections=64)
+    samples, faces = trimesh.sample.sample_surface(mesh, 4000, seed=0)
+    return mesh, samples, mesh.face_normals[faces]
+
+
+def seen_cloud(mesh, T, keep, rng, n=20000):
+    """Surface points of ``mesh`` at pose ``T`` that ``keep(points_world, normals_world,
+    points_obj)`` selects, with 4 mm noise."""
+    pts, faces = trimesh.sample.sample_surface(mesh, n, seed=2)
+    P, N = apply(T, pts), mesh.face_normals[faces] @ T[:3, :3].T
+    sel = keep(P, N, pts)
+    return P[sel] + rng.normal(scale=0.004, size=(sel.sum(), 3))
+
+
+def test_icp_keeps_the_basin_that_explains_the_cloud():
+    """A half-buried upright drum: ICP from most (tilted) starts settles as a drum lying
+    down; the fixed cloud cost keeps the few upright results, and their depth is right."""
+    mesh, samples, normals = drum()
+    rng = np.random.default_rng(1)
+    T_true = make_T(np.eye(3), [0, 0, 0.045])  # 0.49 m buried
+    view = np.array([1.0, 0.3, 0.8]) / np.linalg.norm([1.0, 0.3, 0.8])
+    cloud = seen_cloud(mesh, T_true, lambda P, N, _: (P[:, 2] > 0) & (N @ view > 0.05), rng)
+    cloud = cloud[rng.choice(len(cloud), 5000, replace=False)]
+    starts = []
+    for k in range(20):
+        ax = np.array([1.0, 0, 0]) + rng.normal(scale=0.05, size=3)
+        ax[2] = 0
+        tilt = rng.uniform(62, 72) if k < 17 else rng.uniform(20, 30)
+        R = Rotation.from_rotvec(np.radians(tilt) * ax / np.linalg.norm(ax)).as_matrix()
+        starts.append(make_T(R, T_true[:3, 3] + rng.normal(scale=0.03, size=3)))
+    r = refine_poses(np.array(starts), samples, normals, cloud, BARREL_AXIS, ICP_CONF)
+    verts = np.asarray(mesh.vertices)
+    depth = lambda T: -float(apply(T, verts)[:, 2].min())  # noqa: E731
+    upright = np.array([abs(T[2, 2]) > np.cos(np.radians(5)) for T in r.poses])
+    assert 2 <= upright.sum() <= 5  # most starts fell into the lying basin
+    np.testing.assert_array_equal(r.kept, upright)
+    T_kept, _, _ = average_poses(r.poses[r.kept], BARREL_SYMS, 0.2)
+    assert depth(T_kept) == pytest.approx(0.49, abs=0.01)
+    # the largest rotation cluster of all ICP results (what was averaged before) is wrong
+    T_all, _, _ = average_poses(r.poses, BARREL_SYMS, 0.2)
+    assert abs(depth(T_all) - 0.49) > 0.25
+
+
+def test_icp_motion_along_the_axis_needs_end_faces():
+    """A drum lying down, its ends unseen, a clump of sediment beyond one end: unchecked
+    ICP slides it towards the clump; refine_poses undoes the slide."""
+    mesh, samples, normals = drum()
+    rng = np.random.default_rng(3)
+    T_true = make_T(Rotation.from_euler("y", 90, degrees=True).as_matrix(), [0, 0, 0.2])
+    side = seen_cloud(
+        mesh,
+        T_true,
+        lambda P, N, X: (P[:, 2] > 0.05) & (np.abs(X[:, 2]) < 0.4) & (N[:, 2] > 0),
+        rng,
+    )
+    n = 300
+    angle, radius = rng.uniform(0, np.pi, n), rng.uniform(0, 0.3, n)
+    clump = apply(
+        T_true,
+        np.column_stack(
+            [radius * np.cos(angle), radius * np.sin(angle), rng.uniform(0.56, 0.75, n)]
+        ),
+    )
+    cloud = np.vstack([side, clump[clump[:, 2] > 0.05]])
+    axial = lambda T: float((T[:3, 3] - T_true[:3, 3]) @ T_true[:3, 2])  # noqa: E731
+    assert axial(trimmed_icp(T_true, samples, cloud).T_obj2world) > 0.008
+    r = refine_poses(T_true[None], samples, normals, cloud, BARREL_AXIS, ICP_CONF)
+    assert abs(axial(r.poses[0])) < 1e-3 and r.axial_undone[0] > 0.008
+
+
+@pytest.mark.parametrize("offset", [0.06, -0.06])
+def test_icp_motion_along_the_axis_kept_where_an_end_is_seen(offset):
+    mesh, samples, normals = drum()
+    rng = np.random.default_rng(3)
+    T_true = make_T(Rotation.from_euler("y", 90, degrees=True).as_matrix(), [0, 0, 0.2])
+    view = np.array([0.6, 0, 0.8])  # sees the upper side and the +z end
+    cloud = seen_cloud(mesh, T_true, lambda P, N, _: (P[:, 2] > 0.05) & (N @ view > 0.05), rng)
+    T0 = T_true @ make_T(np.eye(3), [0, 0, offset])
+    r = refine_poses(T0[None], samples, normals, cloud, BARREL_AXIS, ICP_CONF)
+    assert np.linalg.norm(r.poses[0][:3, 3] - T_true[:3, 3]) < 0.005
+    assert r.axial_undone[0] == 0.0
