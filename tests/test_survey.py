@@ -141,6 +141,7 @@ def object_results(
     }
     _cloud(folder / "cloud_object.ply", posed[posed[:, 2] > 0.01] / s)
     _cloud(folder / "cloud_floor.ply", floor / s)
+    write_json(folder / "cloud_segmentation.json", {"stage": "segment_cloud", "status": "ok"})
     write_json(
         paths["hypotheses"], {"units": "m", "backend": "foundpose", "frames": hyps, "missing": []}
     )
@@ -315,6 +316,23 @@ def test_an_object_with_inconsistent_hypotheses_and_a_floor_laden_cloud_is_flagg
     assert e["scale_inlier_fraction"] < 0.3 and e["cloud_fit_fraction"] < 0.7
     assert b["low_confidence"] and b["confidence"] < 0.5
     assert b["predicted_error_m"] > 0.13
+
+
+def test_a_dense_failure_reaches_the_row_through_the_cloud_report(tmp_path):
+    """Masks and hypotheses made without the cloud (the provided or grounded_sam backends)
+    are fine, but dense failed: scale passes the dense stage's reason on, not "no floor"."""
+    p = object_results(tmp_path / "barrel_08", depth=0.3, seed=1)
+    why = "dense: no depth passed the consistency check across views"
+    seg = write_json(
+        tmp_path / "cloud_segmentation.json", {"stage": "segment_cloud", "status": why}
+    )
+    result = run_scale(
+        p["hypotheses"], p["cameras"], p["clouds"], p["scale"], p["scaled"], None, seg
+    )
+    assert result["status"] == why and result["s"] is None
+    run_refine(p["hypotheses"], p["scale"], p["scaled"], p["cad"], p["pose"], REFINE)
+    b = run_burial(p["pose"], p["scaled"], p["cameras"], p["scale"], p["cad"], p["burial"])
+    assert b["status"] == why and b["low_confidence"]
 
 
 def test_failed_object_is_flagged_without_numbers(dive):

@@ -93,12 +93,17 @@ def run_scale(
     out_json: Path,
     out_dir: Path,
     conf: dict | None = None,
+    segmentation: Path | None = None,
 ) -> dict:
-    """The scale stage: write ``scale.json`` and ``scaled/`` (cameras.json and clouds)."""
+    """The scale stage: write ``scale.json`` and ``scaled/`` (cameras.json and clouds).
+
+    ``segmentation`` is the clouds' cloud_segmentation.json: a dense or segment_cloud failure
+    recorded there reaches the object's row even where the masks (and so the hypotheses) were
+    made without the cloud."""
     conf = {**SCALE_CONF, **(conf or {})}
     hyps, cams = read_json(hypotheses), read_json(cameras)
     result = {"units": "m", "stage": "scale", "threshold_m": conf["threshold_m"]}
-    status = upstream_status(cams, hyps)
+    status = upstream_status(cams, *([read_json(segmentation)] if segmentation else []), hyps)
     keys, a, b = hypothesis_arrays(hyps, cams)
     n_frames = len({k[0] for k in keys})
     if status == "ok" and n_frames < conf["min_frames"]:

@@ -7,6 +7,7 @@ rule scale:
         cameras=f"{RESULTS}/{{dive}}/{{object}}/cameras.json",
         cloud_object=f"{RESULTS}/{{dive}}/{{object}}/cloud_object.ply",
         cloud_floor=f"{RESULTS}/{{dive}}/{{object}}/cloud_floor.ply",
+        segmentation=f"{RESULTS}/{{dive}}/{{object}}/cloud_segmentation.json",
     output:
         scale=f"{RESULTS}/{{dive}}/{{object}}/scale.json",
         scaled=directory(f"{RESULTS}/{{dive}}/{{object}}/scaled"),
