@@ -22,12 +22,12 @@ import cv2
 import numpy as np
 import yaml
 
-from poseidon import coarse_pose as cp
-from poseidon.cad import load_registry
-from poseidon.io import read_json
-from poseidon.models import save_random_dinov2
+from poseidon.core.io import read_json
+from poseidon.inputs.cad import load_registry
+from poseidon.inputs.models import save_random_dinov2
+from poseidon.pose import coarse_pose as cp
+from poseidon.pose.templates import ensure_templates, load_templates, make_extractor
 from poseidon.synth import generate_dive
-from poseidon.templates import ensure_templates, load_templates, make_extractor
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -20,9 +20,10 @@ import tempfile
 import time
 from pathlib import Path
 
-from poseidon import cloud, dense, sfm, undistort
-from poseidon.io import write_json
-from poseidon.preprocess import preprocess_images
+from poseidon.core.io import write_json
+from poseidon.reconstruct import dense, sfm, undistort
+from poseidon.reconstruct import segment_cloud as cloud
+from poseidon.reconstruct.preprocess import preprocess_images
 from poseidon.synth import generate_dive
 
 sys.path.insert(0, str(Path(__file__).parent))

@@ -11,11 +11,11 @@ import time
 
 import numpy as np
 
-from poseidon.cad import load_registry
-from poseidon.render import Light, Renderer
+from poseidon.geometry.render import Light, Renderer
+from poseidon.geometry.transforms import invert, make_T
+from poseidon.inputs.cad import load_registry
 from poseidon.synth.seafloor import make_seafloor
 from poseidon.synth.trajectory import look_at
-from poseidon.transforms import invert, make_T
 
 MODES = {
     "lit (spot light)": dict(lights=[Light(kind="spot", intensity=30.0)], ambient=0.02),

@@ -24,9 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
-from poseidon.io import read_json
-from poseidon.qa_masks import masks_sheet
-from poseidon.segment import SegmentInputs, main
+from poseidon.core.io import read_json
+from poseidon.segment.segment import SegmentInputs, main
+from poseidon.segment.sheet import masks_sheet
 
 sys.path.insert(0, str(Path(__file__).parent))
 from eval_segment import gt_reconstruction  # noqa: E402

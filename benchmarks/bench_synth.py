@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from poseidon.cad import load_registry
-from poseidon.render import Renderer
+from poseidon.geometry.render import Renderer
+from poseidon.inputs.cad import load_registry
 from poseidon.synth import build_scene, generate_dive, plan_dive
 from poseidon.synth.appearance import weather
 from poseidon.synth.clip import ClipWriter

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import yaml
 
-from poseidon.io import read_json
+from poseidon.core.io import read_json
 from poseidon.synth import generate_dive
 
 REPO = Path(__file__).resolve().parents[1]

@@ -26,9 +26,9 @@ import numpy as np
 import yaml
 from scipy.optimize import nnls
 
-from poseidon.burial import BURIAL_CONF, depth_interval, depth_sigma
-from poseidon.confidence import CONFIDENCE_CONF, TERMS, terms
-from poseidon.io import read_json, write_json
+from poseidon.aggregate.burial import BURIAL_CONF, depth_interval, depth_sigma
+from poseidon.aggregate.confidence import CONFIDENCE_CONF, TERMS, terms
+from poseidon.core.io import read_json, write_json
 
 REPO = Path(__file__).resolve().parents[1]
 NAMES = list(TERMS)

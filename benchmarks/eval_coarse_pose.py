@@ -20,15 +20,15 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from poseidon import coarse_pose as cp
-from poseidon import evaluate as ev
-from poseidon.cad import load_registry
-from poseidon.io import read_json, write_json
-from poseidon.preprocess import inpaint
-from poseidon.scoring import PoseScorer
+from poseidon.core.io import read_json, write_json
+from poseidon.evaluate import bop as ev
+from poseidon.evaluate.evaluate import PoseScorer
+from poseidon.geometry.transforms import make_T
+from poseidon.inputs.cad import load_registry
+from poseidon.pose import coarse_pose as cp
+from poseidon.pose.templates import ensure_templates, load_templates, make_extractor
+from poseidon.reconstruct.preprocess import inpaint
 from poseidon.synth import generate_dive
-from poseidon.templates import ensure_templates, load_templates, make_extractor
-from poseidon.transforms import make_T
 
 PAPER = {"ar_vsd": 0.200, "ar_mssd": 0.293, "ar_mspd": 0.457}
 MUNITIONS = {"depth_charge", "mousetrap"}

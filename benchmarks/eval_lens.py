@@ -29,12 +29,12 @@ sys.path.insert(0, str(Path(__file__).parent))
 from eval_reconstruct import lens_figures  # noqa: E402
 from eval_reconstruct import seeds as parse_seeds  # noqa: E402
 
-from poseidon import sfm  # noqa: E402
-from poseidon.align import alignment_rms  # noqa: E402
-from poseidon.io import read_json, write_json  # noqa: E402
-from poseidon.preprocess import preprocess_images  # noqa: E402
+from poseidon.core.io import read_json, write_json  # noqa: E402
+from poseidon.geometry.align import alignment_rms  # noqa: E402
+from poseidon.geometry.transforms import invert  # noqa: E402
+from poseidon.reconstruct import sfm  # noqa: E402
+from poseidon.reconstruct.preprocess import preprocess_images  # noqa: E402
 from poseidon.synth import generate_dive, plan_dive  # noqa: E402
-from poseidon.transforms import invert  # noqa: E402
 
 
 def camera_figures(report: dict, gt: dict, n_images: int) -> dict:

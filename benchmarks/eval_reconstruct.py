@@ -38,15 +38,16 @@ import numpy as np
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from poseidon import cloud, dense, sfm, undistort
-from poseidon.align import align_cameras, alignment_rms, sim3_matrix
-from poseidon.cad import load_registry
-from poseidon.io import read_json, write_json
-from poseidon.preprocess import preprocess_images
-from poseidon.render import Renderer
-from poseidon.sfm import colmap_camera
+from poseidon.core.io import read_json, write_json
+from poseidon.geometry.align import align_cameras, alignment_rms, sim3_matrix
+from poseidon.geometry.render import Renderer
+from poseidon.geometry.transforms import apply, invert
+from poseidon.inputs.cad import load_registry
+from poseidon.reconstruct import dense, sfm, undistort
+from poseidon.reconstruct import segment_cloud as cloud
+from poseidon.reconstruct.preprocess import preprocess_images
+from poseidon.reconstruct.sfm import colmap_camera
 from poseidon.synth import build_scene, generate_dive, plan_dive
-from poseidon.transforms import apply, invert
 
 TOL_M = 0.02
 

@@ -25,13 +25,13 @@ import cv2
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from poseidon.cad import load_registry
-from poseidon.io import read_json, write_json
-from poseidon.render import Renderer
-from poseidon.segment import SegmentInputs, main
-from poseidon.segment.score import dice
+from poseidon.core.io import read_json, write_json
+from poseidon.geometry.render import Renderer
+from poseidon.geometry.transforms import invert, make_T
+from poseidon.inputs.cad import load_registry
+from poseidon.segment.dice import dice
+from poseidon.segment.segment import SegmentInputs, main
 from poseidon.synth import build_scene, generate_dive, plan_dive
-from poseidon.transforms import invert, make_T
 
 
 def random_similarity(rng: np.random.Generator) -> np.ndarray:
@@ -102,7 +102,7 @@ def workflow_reconstruction(obj_dir: Path, out_dir: Path):
     stages."""
     from eval_reconstruct import reconstruct
 
-    from poseidon.preprocess import preprocess_images
+    from poseidon.reconstruct.preprocess import preprocess_images
 
     preprocess_images(obj_dir / "frames", out_dir / "images", obj_dir.parent / "overlay.png")
     reconstruct(out_dir, threads=-1)
@@ -114,7 +114,7 @@ def score_object(obj_dir: Path, masks_dir: Path, report: Path, cameras: Path | N
     as 0, ``dice_masked`` over the frames with one (the paper's figure, "of the images where
     the object was detected"), and how many frames were masked. The true masks are undistorted
     like the frames were (``cameras``: the cameras.json the masks were made against)."""
-    from poseidon.undistort import undistort_mask
+    from poseidon.reconstruct.undistort import undistort_mask
 
     rows = read_json(report)["frames"]
     camera = (read_json(cameras).get("camera") or {}) if cameras else {}

@@ -37,14 +37,14 @@ from eval_reconstruct import score as score_reconstruction  # noqa: E402
 from eval_reconstruct import seeds as parse_seeds  # noqa: E402
 from eval_segment import score_object as score_masks  # noqa: E402
 
-from poseidon.aggregate import cad_for, run_refine  # noqa: E402
-from poseidon.align import align_cameras  # noqa: E402
-from poseidon.burial import run_burial  # noqa: E402
-from poseidon.cad import load_registry  # noqa: E402
-from poseidon.io import read_json, write_json  # noqa: E402
-from poseidon.scoring import run_evaluate  # noqa: E402
+from poseidon.aggregate.burial import run_burial  # noqa: E402
+from poseidon.aggregate.refine_pose import cad_for, run_refine  # noqa: E402
+from poseidon.core.io import read_json, write_json  # noqa: E402
+from poseidon.evaluate.evaluate import run_evaluate  # noqa: E402
+from poseidon.geometry.align import align_cameras  # noqa: E402
+from poseidon.geometry.transforms import invert  # noqa: E402
+from poseidon.inputs.cad import load_registry  # noqa: E402
 from poseidon.synth import build_scene, generate_dive, plan_dive  # noqa: E402
-from poseidon.transforms import invert  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 SNAKEMAKE = str(Path(sys.executable).with_name("snakemake"))

@@ -7,11 +7,11 @@ import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from poseidon.icp import refine_poses, trimmed_icp
-from poseidon.rotation_avg import average_poses, markley_mean, ransac_rotation
-from poseidon.scale import closed_form_scale, ransac_scale
-from poseidon.symmetry import closest_symmetric_rotation, closest_symmetry
-from poseidon.transforms import apply, make_T, rotation_angle
+from poseidon.aggregate.icp import refine_poses, trimmed_icp
+from poseidon.aggregate.rotation_avg import average_poses, markley_mean, ransac_rotation
+from poseidon.aggregate.scale import closed_form_scale, ransac_scale
+from poseidon.geometry.symmetry import closest_symmetric_rotation, closest_symmetry
+from poseidon.geometry.transforms import apply, make_T, rotation_angle
 
 BARREL_SYMS = {
     "symmetries_continuous": [{"axis": [0, 0, 1], "offset": [0, 0, 0]}],

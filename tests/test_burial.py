@@ -7,7 +7,7 @@ import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from poseidon.burial import (
+from poseidon.aggregate.burial import (
     axis_tilt,
     burial_measures,
     buried_volume_fraction,
@@ -16,7 +16,7 @@ from poseidon.burial import (
     object_in_floor,
     orient_towards,
 )
-from poseidon.transforms import make_T
+from poseidon.geometry.transforms import make_T
 
 
 def test_plane_fit_recovers_a_known_tilt():

@@ -12,8 +12,15 @@ import trimesh
 import yaml
 from scipy.spatial.transform import Rotation
 
-from poseidon import cadgen
-from poseidon.cad import (
+from poseidon.geometry.symmetry import (
+    axis_angle_matrix,
+    closest_symmetric_rotation,
+    load_symmetries,
+    symmetry_transforms,
+)
+from poseidon.geometry.transforms import make_T, rigid_error, rotation_angle
+from poseidon.inputs import cadgen
+from poseidon.inputs.cad import (
     DEFAULT_PROMPT,
     DEFAULT_REGISTRY,
     CadModel,
@@ -22,13 +29,6 @@ from poseidon.cad import (
     load_registry,
     resolve_cad_model,
 )
-from poseidon.symmetry import (
-    axis_angle_matrix,
-    closest_symmetric_rotation,
-    load_symmetries,
-    symmetry_transforms,
-)
-from poseidon.transforms import make_T, rigid_error, rotation_angle
 
 # Table 1 of the paper: diameter (m), height (m), wet weight (kg).
 TABLE1 = {

@@ -8,8 +8,11 @@ import cv2
 import numpy as np
 import pytest
 
-from poseidon.cad import load_registry
-from poseidon.cloud import (
+from poseidon.core.io import write_json
+from poseidon.geometry.render import Renderer
+from poseidon.geometry.transforms import invert, make_T
+from poseidon.inputs.cad import load_registry
+from poseidon.reconstruct.segment_cloud import (
     PointCloud,
     View,
     depth_points,
@@ -19,10 +22,7 @@ from poseidon.cloud import (
     statistical_outliers,
     write_ply,
 )
-from poseidon.io import write_json
-from poseidon.render import Renderer
 from poseidon.synth import build_scene, plan_dive
-from poseidon.transforms import invert, make_T
 
 W, H = 320, 240
 

@@ -11,14 +11,14 @@ import pytest
 
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
-from poseidon import coarse_pose as cp  # noqa: E402
-from poseidon import templates as tp  # noqa: E402
-from poseidon.cad import load_registry  # noqa: E402
-from poseidon.evaluate import mssd  # noqa: E402
-from poseidon.render import Renderer  # noqa: E402
-from poseidon.symmetry import closest_symmetric_rotation  # noqa: E402
-from poseidon.templates import AMBIENT, LIGHTS, rot_z  # noqa: E402
-from poseidon.transforms import rotation_angle  # noqa: E402
+from poseidon.evaluate.bop import mssd  # noqa: E402
+from poseidon.geometry.render import Renderer  # noqa: E402
+from poseidon.geometry.symmetry import closest_symmetric_rotation  # noqa: E402
+from poseidon.geometry.transforms import rotation_angle  # noqa: E402
+from poseidon.inputs.cad import load_registry  # noqa: E402
+from poseidon.pose import coarse_pose as cp  # noqa: E402
+from poseidon.pose import templates as tp  # noqa: E402
+from poseidon.pose.templates import AMBIENT, LIGHTS, rot_z  # noqa: E402
 
 CONF = {
     "backend": "silhouette",

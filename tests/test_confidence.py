@@ -7,8 +7,8 @@ import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from poseidon.confidence import predicted_error, score, terms
-from poseidon.evidence import (
+from poseidon.aggregate.confidence import predicted_error, score, terms
+from poseidon.aggregate.evidence import (
     cloud_support,
     floor_coverage,
     frame_bootstrap,
@@ -16,7 +16,7 @@ from poseidon.evidence import (
     robust_std,
     scale_spread,
 )
-from poseidon.transforms import apply, make_T
+from poseidon.geometry.transforms import apply, make_T
 
 EVIDENCE = {
     "depth_spread_m": 0.02,

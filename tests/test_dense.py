@@ -11,17 +11,17 @@ import pycolmap
 import pytest
 from scipy.spatial import cKDTree
 
-from poseidon import dense, sfm, undistort
-from poseidon.align import align_cameras, apply_sim3
-from poseidon.cad import load_registry
-from poseidon.cloud import depth_points, load_views, read_ply, surface_distance
-from poseidon.dense.base import SparseModel, SparseView
-from poseidon.dense.cpu_mvs import CpuMvs, Rectified, merge_depths
-from poseidon.io import read_json
-from poseidon.preprocess import preprocess_images
-from poseidon.render import Renderer
+from poseidon.core.io import read_json
+from poseidon.geometry.align import align_cameras, apply_sim3
+from poseidon.geometry.render import Renderer
+from poseidon.geometry.transforms import invert
+from poseidon.inputs.cad import load_registry
+from poseidon.reconstruct import dense, sfm, undistort
+from poseidon.reconstruct.mvs.base import SparseModel, SparseView
+from poseidon.reconstruct.mvs.cpu import CpuMvs, Rectified, merge_depths
+from poseidon.reconstruct.preprocess import preprocess_images
+from poseidon.reconstruct.segment_cloud import depth_points, load_views, read_ply, surface_distance
 from poseidon.synth import build_scene, generate_dive, plan_dive
-from poseidon.transforms import invert
 
 SEED, N_FRAMES, W, H = 5, 24, 480, 270
 CLIP = slice(5, 17)

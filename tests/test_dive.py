@@ -8,7 +8,7 @@ import pytest
 import yaml
 
 from conftest import write_dive
-from poseidon.dive import DiveError, load_dive
+from poseidon.inputs.dive import DiveError, load_dive
 
 
 def _skip_reason(root, oid="obj_a"):

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from poseidon import evaluate as ev
-from poseidon.symmetry import symmetry_transforms
-from poseidon.transforms import apply, invert, make_T
+from poseidon.evaluate import bop as ev
+from poseidon.geometry.symmetry import symmetry_transforms
+from poseidon.geometry.transforms import apply, invert, make_T
 
 
 def rot(axis, angle):

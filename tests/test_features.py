@@ -11,9 +11,9 @@ import pytest
 
 os.environ["HF_HUB_OFFLINE"] = "1"
 
-from poseidon.features import BACKENDS, load_extractor  # noqa: E402
-from poseidon.features.silhouette import ray_lengths  # noqa: E402
-from poseidon.models import MissingModelError, save_random_dinov2  # noqa: E402
+from poseidon.inputs.models import MissingModelError, save_random_dinov2  # noqa: E402
+from poseidon.pose.features import BACKENDS, load_extractor  # noqa: E402
+from poseidon.pose.features.silhouette import ray_lengths  # noqa: E402
 
 
 def build_tiny_dinov2(folder: Path) -> Path:

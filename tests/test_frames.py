@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
-from poseidon.frames import extract_frames, sharpness
+from poseidon.reconstruct.frames import extract_frames, sharpness
 
 
 def texture(seed: int, shape=(120, 160)) -> np.ndarray:

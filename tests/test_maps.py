@@ -8,7 +8,8 @@ import cv2
 import numpy as np
 import pandas as pd
 
-from poseidon.maps import (
+from poseidon.survey.dive_table import COLUMNS, dive_regions, read_table
+from poseidon.survey.maps import (
     burial_map_html,
     burial_map_png,
     depth_limits,
@@ -17,8 +18,7 @@ from poseidon.maps import (
     popup_html,
     run_maps,
 )
-from poseidon.regions import haversine_m
-from poseidon.survey import COLUMNS, dive_regions, read_table
+from poseidon.survey.regions import haversine_m
 from test_regions import offsets
 
 REPORT = {

@@ -11,7 +11,8 @@ import yaml
 os.environ["HF_HUB_OFFLINE"] = "1"
 
 from conftest import REPO  # noqa: E402
-from poseidon import cli, models  # noqa: E402
+from poseidon import cli
+from poseidon.inputs import models  # noqa: E402
 
 VOCAB = ["[PAD]", "[UNK]", "[CLS]", "[SEP]", "[MASK]", ".", "seabed", "underwater", "junk"]
 

@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from poseidon.preprocess import apply_crop, detect_overlay, inpaint, preprocess_images
+from poseidon.reconstruct.preprocess import apply_crop, detect_overlay, inpaint, preprocess_images
 
 
 def moving_clip(n=12, shape=(180, 240), hud=True, seed=0):

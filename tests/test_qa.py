@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from poseidon.io import read_json, write_json
-from poseidon.qa import (
+from poseidon.core.io import read_json, write_json
+from poseidon.geometry.transforms import make_T
+from poseidon.qa.qa import (
     Wireframe,
     crop_around,
     floor_grid,
@@ -17,7 +18,6 @@ from poseidon.qa import (
     split_at_floor,
     view_transform,
 )
-from poseidon.transforms import make_T
 from test_survey import look_at, object_results
 
 K = np.array([[200.0, 0, 159.5], [0, 200.0, 119.5], [0, 0, 1]])

@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from poseidon.regions import (
+from poseidon.survey.regions import (
     assign_regions,
     burial_rates,
     compass_name,

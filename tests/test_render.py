@@ -8,8 +8,8 @@ import pytest
 import trimesh
 from PIL import Image
 
-from poseidon.render import Light, Renderer
-from poseidon.transforms import make_T
+from poseidon.geometry.render import Light, Renderer
+from poseidon.geometry.transforms import make_T
 
 W, H = 320, 240
 # Non-integer principal point and fx != fy, so that any half-pixel or axis slip shows.

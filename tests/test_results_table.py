@@ -8,8 +8,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from poseidon.io import write_json
-from poseidon.results_table import (
+from poseidon.core.io import write_json
+from poseidon.evaluate.results_table import (
     TABLE2_COLUMNS,
     histogram_2d,
     histograms,

@@ -18,20 +18,20 @@ from scipy.spatial.transform import Rotation
 os.environ["HF_HUB_OFFLINE"] = "1"
 
 from conftest import REPO, write_dive  # noqa: E402
-from poseidon.io import read_json, write_json  # noqa: E402
-from poseidon.models import MissingModelError  # noqa: E402
-from poseidon.qa_masks import masks_sheet  # noqa: E402
-from poseidon.segment import (  # noqa: E402
+from poseidon.core.io import read_json, write_json  # noqa: E402
+from poseidon.geometry.transforms import invert, make_T  # noqa: E402
+from poseidon.inputs.models import MissingModelError  # noqa: E402
+from poseidon.segment.backends.grounded_sam import GroundedSam, top_box  # noqa: E402
+from poseidon.segment.dice import dice  # noqa: E402
+from poseidon.segment.hull import box_of, convex_hull, points_hull_mask  # noqa: E402
+from poseidon.segment.segment import (  # noqa: E402
     SegmentInputs,
     backends,
     load_segmenter,
     main,
     object_conf,
 )
-from poseidon.segment.grounded_sam import GroundedSam, top_box  # noqa: E402
-from poseidon.segment.hull import box_of, convex_hull, points_hull_mask  # noqa: E402
-from poseidon.segment.score import dice  # noqa: E402
-from poseidon.transforms import invert, make_T  # noqa: E402
+from poseidon.segment.sheet import masks_sheet  # noqa: E402
 from test_models import build_tiny_models  # noqa: E402
 
 SNAKEMAKE = str(Path(sys.executable).with_name("snakemake"))
@@ -227,7 +227,7 @@ def tiny_scene(tmp_path: Path, similarity: np.ndarray, n_frames: int = 8):
     Returns the segment inputs (cloud and cameras moved by ``similarity``) and the true
     visible masks of the cylinder by stem.
     """
-    from poseidon.render import Renderer
+    from poseidon.geometry.render import Renderer
     from poseidon.synth.trajectory import look_at
 
     rng = np.random.default_rng(1)
@@ -269,7 +269,7 @@ def tiny_scene(tmp_path: Path, similarity: np.ndarray, n_frames: int = 8):
 def test_floor_plane_is_the_one_with_nothing_below_it():
     """A large slanted face holds more points than the floor; with the cameras given, the
     floor wins because half the floor lies below the slanted plane, and nothing below it."""
-    from poseidon.segment.geometric import fit_plane
+    from poseidon.segment.backends.geometric import fit_plane
 
     rng = np.random.default_rng(0)
     floor = np.column_stack([rng.uniform(-1, 1, (1000, 2)), rng.normal(0, 0.002, 1000)])

@@ -10,13 +10,15 @@ import numpy as np
 import pycolmap
 import pytest
 
-from poseidon import cloud, dense, segment, sfm, undistort
-from poseidon.align import align_cameras, alignment_rms, sim3_matrix, umeyama
-from poseidon.cloud import read_ply
-from poseidon.io import read_json
-from poseidon.preprocess import preprocess_images
+from poseidon.core.io import read_json
+from poseidon.geometry.align import align_cameras, alignment_rms, sim3_matrix, umeyama
+from poseidon.geometry.transforms import invert, make_T, rotation_angle
+from poseidon.reconstruct import dense, sfm, undistort
+from poseidon.reconstruct import segment_cloud as cloud
+from poseidon.reconstruct.preprocess import preprocess_images
+from poseidon.reconstruct.segment_cloud import read_ply
+from poseidon.segment import segment
 from poseidon.synth import generate_dive
-from poseidon.transforms import invert, make_T, rotation_angle
 
 SEED, N_FRAMES, W, H = 5, 24, 480, 270
 CLIP = slice(5, 19)

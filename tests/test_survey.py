@@ -19,12 +19,14 @@ import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from poseidon.aggregate import run_refine, run_scale
-from poseidon.burial import run_burial
-from poseidon.cad import load_registry
-from poseidon.io import write_json
-from poseidon.render import Renderer
-from poseidon.survey import (
+from poseidon.aggregate.burial import run_burial
+from poseidon.aggregate.refine_pose import run_refine, run_scale
+from poseidon.aggregate.uncertainty import frame_subsets, run_uncertainty
+from poseidon.core.io import write_json
+from poseidon.geometry.render import Renderer
+from poseidon.geometry.transforms import apply, invert, make_T
+from poseidon.inputs.cad import load_registry
+from poseidon.survey.dive_table import (
     COLUMNS,
     dive_table,
     read_table,
@@ -32,8 +34,6 @@ from poseidon.survey import (
     run_summary,
     to_geodataframe,
 )
-from poseidon.transforms import apply, invert, make_T
-from poseidon.uncertainty import frame_subsets, run_uncertainty
 
 REFINE = {"icp_samples": 500, "icp_rounds": 2}
 LAT0, LON0 = 33.6140, -118.4250

@@ -16,17 +16,17 @@ import trimesh
 import yaml
 from scipy.spatial import cKDTree
 
-from poseidon.cad import load_registry
-from poseidon.dive import load_dive
-from poseidon.evaluate import burial_depth, burial_ratio, oriented_height
-from poseidon.render import Renderer
+from poseidon.evaluate.bop import burial_depth, burial_ratio, oriented_height
+from poseidon.geometry.render import Renderer
+from poseidon.geometry.transforms import invert, make_T, rigid_error
+from poseidon.inputs.cad import load_registry
+from poseidon.inputs.dive import load_dive
 from poseidon.synth import build_scene, generate_dive, plan_dive
 from poseidon.synth.clip import DIVE_DATE
 from poseidon.synth.hud import Hud, hud_texts
 from poseidon.synth.scene import DIFFICULTIES
 from poseidon.synth.seafloor import QUIET_FROM_M, QUIET_TO_M
 from poseidon.synth.trajectory import flyby
-from poseidon.transforms import invert, make_T, rigid_error
 
 ARGS = dict(
     seed=11,

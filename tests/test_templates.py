@@ -12,9 +12,9 @@ import trimesh
 
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
-from poseidon import templates as tp  # noqa: E402
-from poseidon.cad import load_registry  # noqa: E402
-from poseidon.retrieval import build_tfidf, fit_pca, fit_vocabulary, nearest  # noqa: E402
+from poseidon.inputs.cad import load_registry  # noqa: E402
+from poseidon.pose import templates as tp  # noqa: E402
+from poseidon.pose.retrieval import build_tfidf, fit_pca, fit_vocabulary, nearest  # noqa: E402
 
 SMALL = {
     "backend": "silhouette",

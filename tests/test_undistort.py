@@ -11,11 +11,11 @@ import numpy as np
 import pycolmap
 import pytest
 
-from poseidon import sfm, undistort
-from poseidon.cad import load_registry
-from poseidon.io import read_json
-from poseidon.preprocess import preprocess_images
-from poseidon.render import Renderer
+from poseidon.core.io import read_json
+from poseidon.geometry.render import Renderer
+from poseidon.inputs.cad import load_registry
+from poseidon.reconstruct import sfm, undistort
+from poseidon.reconstruct.preprocess import preprocess_images
 from poseidon.synth import build_scene, generate_dive, plan_dive
 from poseidon.synth.lens import Lens, LensWarp, draw_lens, monotonic_k2
 
@@ -242,7 +242,7 @@ def test_a_lens_that_moves_no_pixel_keeps_its_frames(wide_clip, tmp_path):
     report = read_json(root / "sfm.json")
     report["camera"] = sfm.camera_dict(cam)
     shutil.copy(root / "sfm.json", tmp_path / "sfm.json")
-    from poseidon.io import write_json
+    from poseidon.core.io import write_json
 
     write_json(tmp_path / "sfm.json", report)
     und = tmp_path / "undistorted"

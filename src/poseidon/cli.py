@@ -8,7 +8,7 @@ from pathlib import Path
 
 
 def _validate(args: argparse.Namespace) -> int:
-    from poseidon.dive import DiveError, load_dive
+    from poseidon.inputs.dive import DiveError, load_dive
 
     status = 0
     for root in args.dives:
@@ -46,7 +46,7 @@ def _synth(args: argparse.Namespace) -> int:
 
 
 def _make_cad(args: argparse.Namespace) -> int:
-    from poseidon.cadgen import write_registry
+    from poseidon.inputs.cadgen import write_registry
 
     write_registry(Path(args.out))
     return 0
@@ -55,7 +55,7 @@ def _make_cad(args: argparse.Namespace) -> int:
 def _fetch_models(args: argparse.Namespace) -> int:
     import yaml
 
-    from poseidon.models import KINDS, configured_models, fetch
+    from poseidon.inputs.models import KINDS, configured_models, fetch
     from poseidon.segment.base import deep_merge
 
     config: dict = {}

@@ -5,7 +5,7 @@ from pathlib import Path
 
 from snakemake.exceptions import WorkflowError
 
-from poseidon.dive import DiveError, load_dive
+from poseidon.inputs.dive import DiveError, load_dive
 
 RESULTS = config["results_dir"]
 NAME = "[A-Za-z0-9][A-Za-z0-9_.-]*"

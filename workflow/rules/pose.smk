@@ -1,6 +1,6 @@
 # Monocular coarse pose (paper 3.8): FoundPose templates once per CAD model, shared by every
 # object and dive that uses it, and H pose hypotheses per frame of each object.
-from poseidon.templates import TemplateRule
+from poseidon.pose.templates import TemplateRule
 
 # Input functions: the template set of each CAD model, keyed by the templates settings.
 TEMPLATES = TemplateRule(config["templates"], RESULTS, DIVES)

@@ -1,7 +1,7 @@
 # Segmentation (paper 3.6): one mask per frame from the object's backend, and the models'
 # weights fetched on a connected machine (`snakemake --cores 1 fetch_models`).
-from poseidon.models import configured_models
-from poseidon.segment.rule import SegmentRule
+from poseidon.inputs.models import configured_models
+from poseidon.inputs.dag import SegmentRule
 
 # Input functions: the object's backend (config, overrides) decides what the rule reads.
 SEGMENT = SegmentRule(config["segment"], RESULTS, DIVES, config["cad_registry"])

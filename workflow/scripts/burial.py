@@ -2,8 +2,8 @@
 
 import sys
 
-from poseidon.aggregate import cad_for
-from poseidon.burial import run_burial
+from poseidon.aggregate.burial import run_burial
+from poseidon.aggregate.refine_pose import cad_for
 
 sys.stderr = open(snakemake.log[0], "w")  # noqa: F821
 sm = snakemake  # noqa: F821

@@ -2,9 +2,9 @@
 
 import sys
 
-from poseidon.coarse_pose import main
-from poseidon.io import write_json
-from poseidon.templates import load_templates
+from poseidon.core.io import write_json
+from poseidon.pose.coarse_pose import main
+from poseidon.pose.templates import load_templates
 
 sys.stderr = open(snakemake.log[0], "w")  # noqa: F821
 sm = snakemake  # noqa: F821

@@ -3,8 +3,8 @@
 import os
 import sys
 
-from poseidon.cloud import read_ply
-from poseidon.dense import main
+from poseidon.reconstruct.dense import main
+from poseidon.reconstruct.segment_cloud import read_ply
 
 sys.stderr = open(snakemake.log[0], "w", buffering=1)  # noqa: F821
 os.dup2(sys.stderr.fileno(), 2)  # COLMAP (C++) logs to file descriptor 2

@@ -2,7 +2,7 @@
 
 import sys
 
-from poseidon.survey import run_dive_table
+from poseidon.survey.dive_table import run_dive_table
 
 sys.stderr = open(snakemake.log[0], "w")  # noqa: F821
 sm = snakemake  # noqa: F821

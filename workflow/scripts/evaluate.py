@@ -2,8 +2,8 @@
 
 import sys
 
-from poseidon.aggregate import cad_for
-from poseidon.scoring import run_evaluate
+from poseidon.aggregate.refine_pose import cad_for
+from poseidon.evaluate.evaluate import run_evaluate
 
 sys.stderr = open(snakemake.log[0], "w")  # noqa: F821
 sm = snakemake  # noqa: F821

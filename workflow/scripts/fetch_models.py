@@ -2,8 +2,8 @@
 
 import sys
 
-from poseidon.io import write_json
-from poseidon.models import fetch
+from poseidon.core.io import write_json
+from poseidon.inputs.models import fetch
 
 sys.stderr = open(snakemake.log[0], "w")  # noqa: F821
 sm = snakemake  # noqa: F821

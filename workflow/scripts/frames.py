@@ -2,8 +2,8 @@
 
 import sys
 
-from poseidon.frames import extract_frames
-from poseidon.io import read_json, write_json
+from poseidon.core.io import read_json, write_json
+from poseidon.reconstruct.frames import extract_frames
 
 sys.stderr = open(snakemake.log[0], "w")  # noqa: F821
 sm = snakemake  # noqa: F821

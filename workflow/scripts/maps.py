@@ -2,7 +2,7 @@
 
 import sys
 
-from poseidon.maps import run_maps
+from poseidon.survey.maps import run_maps
 
 sys.stderr = open(snakemake.log[0], "w")  # noqa: F821
 sm = snakemake  # noqa: F821

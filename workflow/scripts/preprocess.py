@@ -4,8 +4,8 @@ import sys
 
 import cv2
 
-from poseidon.io import write_json
-from poseidon.preprocess import preprocess_images
+from poseidon.core.io import write_json
+from poseidon.reconstruct.preprocess import preprocess_images
 
 sys.stderr = open(snakemake.log[0], "w")  # noqa: F821
 sm = snakemake  # noqa: F821

@@ -2,8 +2,8 @@
 
 import sys
 
-from poseidon.aggregate import cad_for
-from poseidon.qa import run_qa
+from poseidon.aggregate.refine_pose import cad_for
+from poseidon.qa.qa import run_qa
 
 sys.stderr = open(snakemake.log[0], "w")  # noqa: F821
 sm = snakemake  # noqa: F821

@@ -2,7 +2,7 @@
 
 import sys
 
-from poseidon.aggregate import cad_for, run_refine
+from poseidon.aggregate.refine_pose import cad_for, run_refine
 
 sys.stderr = open(snakemake.log[0], "w")  # noqa: F821
 sm = snakemake  # noqa: F821

@@ -2,7 +2,7 @@
 
 import sys
 
-from poseidon.results_table import run_results_table
+from poseidon.evaluate.results_table import run_results_table
 
 sys.stderr = open(snakemake.log[0], "w")  # noqa: F821
 sm = snakemake  # noqa: F821

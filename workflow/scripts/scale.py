@@ -2,7 +2,7 @@
 
 import sys
 
-from poseidon.aggregate import run_scale
+from poseidon.aggregate.refine_pose import run_scale
 
 sys.stderr = open(snakemake.log[0], "w")  # noqa: F821
 sm = snakemake  # noqa: F821

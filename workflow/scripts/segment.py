@@ -2,9 +2,9 @@
 
 import sys
 
-from poseidon.io import read_json
-from poseidon.qa_masks import masks_sheet
-from poseidon.segment import SegmentInputs, main
+from poseidon.core.io import read_json
+from poseidon.segment.segment import SegmentInputs, main
+from poseidon.segment.sheet import masks_sheet
 
 sys.stderr = open(snakemake.log[0], "w")  # noqa: F821
 sm = snakemake  # noqa: F821

@@ -2,8 +2,8 @@
 
 import sys
 
-from poseidon.cloud import main
-from poseidon.io import read_json
+from poseidon.core.io import read_json
+from poseidon.reconstruct.segment_cloud import main
 
 sys.stderr = open(snakemake.log[0], "w")  # noqa: F821
 sm = snakemake  # noqa: F821

@@ -3,7 +3,7 @@
 import os
 import sys
 
-from poseidon.sfm import main
+from poseidon.reconstruct.sfm import main
 
 sys.stderr = open(snakemake.log[0], "w", buffering=1)  # noqa: F821
 os.dup2(sys.stderr.fileno(), 2)  # COLMAP (C++) logs to file descriptor 2

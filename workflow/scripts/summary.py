@@ -2,7 +2,7 @@
 
 import sys
 
-from poseidon.survey import run_summary
+from poseidon.survey.dive_table import run_summary
 
 sys.stderr = open(snakemake.log[0], "w")  # noqa: F821
 sm = snakemake  # noqa: F821

@@ -2,7 +2,7 @@
 
 import sys
 
-from poseidon.templates import build_templates, cad_model
+from poseidon.pose.templates import build_templates, cad_model
 
 sys.stderr = open(snakemake.log[0], "w")  # noqa: F821
 sm = snakemake  # noqa: F821

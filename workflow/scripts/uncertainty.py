@@ -2,8 +2,8 @@
 
 import sys
 
-from poseidon.aggregate import cad_for
-from poseidon.uncertainty import run_uncertainty
+from poseidon.aggregate.refine_pose import cad_for
+from poseidon.aggregate.uncertainty import run_uncertainty
 
 sys.stderr = open(snakemake.log[0], "w")  # noqa: F821
 sm = snakemake  # noqa: F821

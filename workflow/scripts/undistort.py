@@ -2,7 +2,7 @@
 
 import sys
 
-from poseidon.undistort import run
+from poseidon.reconstruct.undistort import run
 
 sys.stderr = open(snakemake.log[0], "w", buffering=1)  # noqa: F821
 sm = snakemake  # noqa: F821

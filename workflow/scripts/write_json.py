@@ -2,7 +2,7 @@
 
 import sys
 
-from poseidon.io import write_json
+from poseidon.core.io import write_json
 
 sys.stderr = open(snakemake.log[0], "w")  # noqa: F821
 write_json(snakemake.output[0], snakemake.params.report)  # noqa: F821

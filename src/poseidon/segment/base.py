@@ -15,7 +15,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from poseidon.cad import DEFAULT_PROMPT
+from poseidon.inputs.cad import DEFAULT_PROMPT
 
 INPUTS = ("prompt", "masks", "cameras", "dense")
 """What a backend may require beyond the frames (fields of :class:`SegmentInputs`)."""

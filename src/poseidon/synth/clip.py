@@ -21,7 +21,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from poseidon.render import Renderer
+from poseidon.geometry.render import Renderer
+from poseidon.geometry.transforms import invert
 from poseidon.synth.hud import Hud, hud_texts
 from poseidon.synth.layout import enu_to_latlon
 from poseidon.synth.lens import LensWarp
@@ -35,7 +36,6 @@ from poseidon.synth.water import (
     sensor,
     through_water,
 )
-from poseidon.transforms import invert
 
 DIVE_DATE = datetime(2023, 5, 1, 13, 0, 0)
 FRAME_STEP_S = 1.5

@@ -15,8 +15,8 @@ import cv2
 import numpy as np
 import yaml
 
-from poseidon.cad import CadModel, load_registry
-from poseidon.render import Renderer
+from poseidon.geometry.render import Renderer
+from poseidon.inputs.cad import CadModel, load_registry
 from poseidon.synth.clip import DIVE_DATE, FRAME_STEP_S, ClipWriter
 from poseidon.synth.hud import Hud
 from poseidon.synth.layout import place_objects

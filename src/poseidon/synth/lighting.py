@@ -11,8 +11,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.ndimage import maximum_filter
 
-from poseidon.render import Light
-from poseidon.transforms import invert
+from poseidon.geometry.render import Light
+from poseidon.geometry.transforms import invert
 
 
 def lamp_pose(lamp: Light) -> np.ndarray:

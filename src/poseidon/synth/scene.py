@@ -13,15 +13,15 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
-from poseidon.cad import CadModel
-from poseidon.evaluate import burial_depth, burial_ratio, oriented_height
-from poseidon.render import Light
+from poseidon.evaluate.bop import burial_depth, burial_ratio, oriented_height
+from poseidon.geometry.render import Light
+from poseidon.geometry.transforms import make_T
+from poseidon.inputs.cad import CadModel
 from poseidon.synth.appearance import weather
 from poseidon.synth.lens import Lens, draw_lens
 from poseidon.synth.seafloor import Seafloor, make_seafloor
 from poseidon.synth.trajectory import FlyBy, flyby
 from poseidon.synth.water import Water, draw_water
-from poseidon.transforms import make_T
 
 MUNITIONS = frozenset({"depth_charge", "mousetrap"})
 """Models that fall nose first (CAD +z is the nose) and embed themselves in the sediment."""

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from poseidon.transforms import invert, make_T
+from poseidon.geometry.transforms import invert, make_T
 
 DISTANCE_M = (1.5, 5.0)
 ELEVATION_DEG = (20.0, 60.0)

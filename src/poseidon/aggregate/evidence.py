@@ -1,0 +1,188 @@
+"""Evidence about how far to trust one object's burial depth (the ``evidence`` of burial.json).
+
+Each measure looks at one way the estimate can fail: the frames' hypotheses disagree on the
+depth, ICP moved the object away from where the monocular poses put it, the floor around the
+object is sparse or rough, the scale is poorly pinned, or the posed CAD does not explain the
+object cloud. :mod:`poseidon.confidence` turns them into a score and a flag. Pure numpy.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from poseidon.aggregate.scale import closed_form_scale
+from poseidon.evaluate.bop import burial_depth
+from poseidon.geometry.transforms import apply, invert
+
+
+def robust_std(values: np.ndarray) -> float:
+    """1.4826 times the median absolute deviation: the std of a normal sample, not pulled by
+    a few wild values. 0 for fewer than two values."""
+    v = np.asarray(values, dtype=float)
+    if len(v) < 2:
+        return 0.0
+    return float(1.4826 * np.median(np.abs(v - np.median(v))))
+
+
+def hypothesis_depths(
+    vertices: np.ndarray, poses: np.ndarray, T_floor2world: np.ndarray
+) -> np.ndarray:
+    """Burial depth (m) of the CAD at each pose ``T_obj2world`` (N, 4, 4) under one floor."""
+    T_w2f = invert(T_floor2world)
+    return np.array([burial_depth(vertices, T_w2f @ T) for T in poses])
+
+
+def frame_bootstrap(values: np.ndarray, frames: list, n: int = 200, seed: int = 0) -> np.ndarray:
+    """Means of ``values`` over ``n`` resamplings of their frames with replacement.
+
+    Hypotheses of one frame share its camera and image, so frames, not hypotheses, are the
+    independent draws.
+    """
+    values = np.asarray(values, dtype=float)
+    groups = {}
+    for k, f in enumerate(frames):
+        groups.setdefault(f, []).append(k)
+    index = [np.array(g) for g in groups.values()]
+    rng = np.random.default_rng(seed)
+    out = np.empty(n)
+    for i in range(n):
+        pick = rng.integers(0, len(index), len(index))
+        out[i] = values[np.concatenate([index[p] for p in pick])].mean()
+    return out
+
+
+def scale_spread(
+    a: np.ndarray, b: np.ndarray, frames: list, n: int = 200, seed: int = 0
+) -> float | None:
+    """Relative std of the closed-form scale over resamplings of the inliers' frames; None
+    where fewer than 3 frames hold inliers or most resamplings leave s unobservable.
+
+    ``a``, ``b``: the scale inliers' hypothesis vectors (see :mod:`poseidon.scale`). A depth
+    read off a plane ``h`` meters below the cameras moves by about ``h`` times this.
+    """
+    groups = {}
+    for k, f in enumerate(frames):
+        groups.setdefault(f, []).append(k)
+    index = [np.array(g) for g in groups.values()]
+    if len(index) < 3:
+        return None
+    rng = np.random.default_rng(seed)
+    s = []
+    for _ in range(n):
+        pick = np.concatenate([index[p] for p in rng.integers(0, len(index), len(index))])
+        try:
+            s.append(closed_form_scale(a[pick], b[pick]))
+        except ValueError:
+            continue
+    s = np.asarray(s)
+    if len(s) < n // 2 or np.median(s) <= 0:
+        return None
+    return float(np.std(s) / np.median(s))
+
+
+def floor_coverage(
+    floor_floor: np.ndarray, footprint_radius: float, radius: float, sectors: int = 12
+) -> float:
+    """Fraction of ``sectors`` angular sectors around the object that hold floor points.
+
+    ``floor_floor``: plane-inlier floor points in the floor frame (object below the origin).
+    Only points between the object's footprint and ``radius`` count; a sector needs at least
+    5 of them. A plane seen on one side only is extrapolated under the object.
+    """
+    p = np.asarray(floor_floor, dtype=float)
+    r = np.hypot(p[:, 0], p[:, 1])
+    sel = p[(r > footprint_radius) & (r < radius)]
+    if not len(sel):
+        return 0.0
+    angle = np.arctan2(sel[:, 1], sel[:, 0])
+    counts = np.bincount(
+        np.floor((angle + np.pi) / (2 * np.pi) * sectors).astype(int) % sectors,
+        minlength=sectors,
+    )
+    return float(np.mean(counts >= 5))
+
+
+def cloud_support(
+    surface_obj: np.ndarray,
+    T_obj2world: np.ndarray,
+    cloud: np.ndarray,
+    T_floor2world: np.ndarray,
+    tolerance: float,
+) -> dict:
+    """How well the posed CAD and the object cloud explain each other.
+
+    ``cad_seen_fraction``: of the CAD surface samples above the floor, those with a cloud
+    point within ``tolerance`` (the part of the object the cloud pins down);
+    ``cloud_fit_fraction``: of the cloud points, those within ``tolerance`` of the posed CAD
+    samples; ``cloud_fit_rmse_m``: RMS distance of those fitting points.
+    """
+    if len(cloud) == 0:
+        return {"cad_seen_fraction": 0.0, "cloud_fit_fraction": 0.0, "cloud_fit_rmse_m": None}
+    posed = apply(T_obj2world, surface_obj)
+    above = apply(invert(T_floor2world), posed)[:, 2] > 0
+    d_cad, _ = cKDTree(cloud).query(posed[above]) if above.any() else (np.zeros(0), None)
+    d_cloud, _ = cKDTree(posed).query(cloud)
+    fit = d_cloud < tolerance
+    return {
+        "cad_seen_fraction": float(np.mean(d_cad < tolerance)) if len(d_cad) else 0.0,
+        "cloud_fit_fraction": float(fit.mean()),
+        "cloud_fit_rmse_m": float(np.sqrt(np.mean(d_cloud[fit] ** 2))) if fit.any() else None,
+    }
+
+
+def burial_evidence(
+    mesh_vertices: np.ndarray,
+    surface: np.ndarray,
+    pose: dict,
+    scale: dict,
+    T_floor2world: np.ndarray,
+    floor_inliers_world: np.ndarray,
+    cloud_object: np.ndarray,
+    camera_centres: np.ndarray,
+    depth: float,
+    height: float,
+    conf: dict,
+) -> dict:
+    """The evidence of one object (see docs/CONTRACTS.md, burial.json ``evidence``).
+
+    ``pose``/``scale``: pose.json and scale.json; ``surface``: CAD surface samples (object
+    frame); clouds and cameras in the scaled world (m); ``depth``/``height``: the estimate's
+    burial depth and oriented height. ``conf``: ``floor_radius_m``, ``support_tol_m``,
+    ``bootstrap``, ``seed``. Also returns the frame-bootstrap std of the depth, used for the
+    interval.
+    """
+    W2F = invert(T_floor2world)
+    T_final = np.asarray(pose["T_obj2world"], dtype=float)
+    hyps = [h for h in pose.get("hypotheses", []) if h["inlier"]]
+    poses = np.array([h["T_refined"] or h["T_monocular"] for h in hyps], dtype=float)
+    depths = hypothesis_depths(mesh_vertices, poses.reshape(-1, 4, 4), T_floor2world)
+    boot = frame_bootstrap(depths, [h["key"][0] for h in hyps], conf["bootstrap"], conf["seed"])
+    T_mono = np.asarray(pose.get("T_obj2world_monocular", T_final), dtype=float)
+    posed = apply(W2F @ T_final, mesh_vertices)
+    footprint = float(np.hypot(posed[:, 0], posed[:, 1]).max())
+    floor_f = apply(W2F, floor_inliers_world)
+    camera_height = float(np.median(apply(W2F, camera_centres)[:, 2]))
+    refined = any(h["T_refined"] is not None for h in hyps)
+    # with ICP the object sits on the (scaled) cloud: a scale error moves its visible top,
+    # not the camera-to-floor distance, relative to the floor
+    lever = max(height - depth, 0.0) if refined else camera_height
+    s_rel = scale.get("s_rel_std")
+    fits = [h["fit"] for h in hyps if h.get("fit") is not None]
+    return {
+        "n_inlier_hypotheses": len(hyps),
+        "n_inlier_frames": len({h["key"][0] for h in hyps}),
+        "depth_spread_m": robust_std(depths),
+        "depth_bootstrap_std_m": float(np.std(boot)),
+        "icp_depth_change_m": depth - burial_depth(mesh_vertices, W2F @ T_mono),
+        "scale_inlier_fraction": scale.get("inlier_fraction"),
+        "scale_residual_median_m": scale.get("residual_median_m"),
+        "scale_rel_std": s_rel,
+        "scale_depth_sigma_m": None if s_rel is None else s_rel * lever,
+        "rotation_inlier_fraction": pose.get("inlier_fraction"),
+        "rotation_spread_rad": pose.get("rotation_spread_rad"),
+        "camera_height_m": camera_height,
+        "floor_coverage": floor_coverage(floor_f, footprint + 0.05, conf["floor_radius_m"]),
+        **cloud_support(surface, T_final, cloud_object, T_floor2world, conf["support_tol_m"]),
+        "silhouette_fit_median": float(np.median(fits)) if fits else None,
+    }

@@ -1,0 +1,163 @@
+"""Trimmed ICP of the object cloud onto the posed CAD surface (paper 3.9.2), with open3d.
+
+The cloud sees only the unburied, visible part of the object, so cloud points are matched to
+the CAD surface (not the other way round). Points whose distance to the surface exceeds the
+mean by more than ``t`` standard deviations are dropped at every round: floor points left in
+the object cloud and stray points would otherwise drag the pose.
+
+ICP is local: from a wrong start it settles in a wrong minimum (a half-buried upright barrel
+started at 45 degrees fits as a barrel lying down), so its results are compared by one fixed
+cost (:func:`fit_cost`). Along a continuous symmetry axis the cloud pins the object only
+through surfaces facing along the axis (a barrel's ends); :func:`axial_support` counts them
+and :func:`lock_axial` undoes ICP's motion along the axis where they are missing.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import open3d as o3d
+from scipy.spatial import cKDTree
+
+from poseidon.geometry.transforms import apply, invert
+
+
+def _cloud(points: np.ndarray) -> o3d.geometry.PointCloud:
+    pc = o3d.geometry.PointCloud()
+    pc.points = o3d.utility.Vector3dVector(np.asarray(points, dtype=float))
+    return pc
+
+
+@dataclass
+class IcpResult:
+    T_obj2world: np.ndarray
+    rmse: float
+    fitness: float
+    rounds: int
+
+
+def trimmed_icp(
+    T_obj2world: np.ndarray,
+    cad_samples: np.ndarray,
+    cloud_world: np.ndarray,
+    t_std: float = 2.0,
+    rounds: int = 10,
+    iterations: int = 10,
+) -> IcpResult:
+    """Refine ``T_obj2world`` so that the CAD samples (object frame) fit ``cloud_world``.
+
+    Each round sets the correspondence distance to ``mean + t_std * std`` of the current
+    cloud-to-CAD distances, then runs point-to-point ICP for ``iterations`` steps. Returns
+    the refined pose, the final inlier RMSE (m) and the fraction of cloud points kept.
+    """
+    target = _cloud(apply(T_obj2world, cad_samples))
+    source = _cloud(cloud_world)
+    T_acc = np.eye(4)
+    est = o3d.pipelines.registration.TransformationEstimationPointToPoint()
+    crit = o3d.pipelines.registration.ICPConvergenceCriteria(max_iteration=iterations)
+    rmse, fitness, done = float("nan"), 0.0, 0
+    for _ in range(rounds):
+        done += 1
+        d = np.asarray(source.compute_point_cloud_distance(target))
+        thr = float(d.mean() + t_std * d.std())
+        if thr <= 0:
+            break
+        res = o3d.pipelines.registration.registration_icp(source, target, thr, np.eye(4), est, crit)
+        source.transform(res.transformation)
+        T_acc = res.transformation @ T_acc
+        rmse, fitness = float(res.inlier_rmse), float(res.fitness)
+        step = res.transformation
+        if np.linalg.norm(step[:3, 3]) < 1e-5 and np.allclose(step[:3, :3], np.eye(3), atol=1e-6):
+            break
+    return IcpResult(invert(T_acc) @ T_obj2world, rmse, fitness, done)
+
+
+def fit_cost(
+    T_obj2world: np.ndarray, cad_samples: np.ndarray, cloud_world: np.ndarray, tau: float
+) -> float:
+    """Mean squared distance (m^2) of every cloud point to the posed CAD samples, each
+    distance capped at ``tau`` meters: one cost for all candidate poses (ICP's own RMSE is
+    over the points it kept, which differ from pose to pose)."""
+    d, _ = cKDTree(apply(T_obj2world, cad_samples)).query(cloud_world)
+    return float(np.mean(np.minimum(d, tau) ** 2))
+
+
+def axial_support(
+    T_obj2world: np.ndarray,
+    cad_samples: np.ndarray,
+    cad_normals: np.ndarray,
+    cloud_world: np.ndarray,
+    axis: np.ndarray,
+    tol: float,
+) -> int:
+    """Cloud points within ``tol`` of a CAD sample whose normal is within 45 degrees of
+    ``axis`` (object frame): the points that fix the object's position along the axis."""
+    facing = np.abs(np.asarray(cad_normals) @ np.asarray(axis, dtype=float)) > np.sqrt(0.5)
+    if not facing.any() or len(cloud_world) == 0:
+        return 0
+    d, _ = cKDTree(apply(T_obj2world, cad_samples[facing])).query(cloud_world)
+    return int(np.sum(d < tol))
+
+
+def lock_axial(
+    T_new: np.ndarray, T_old: np.ndarray, axis: np.ndarray, offset: np.ndarray
+) -> tuple[np.ndarray, float]:
+    """``T_new`` moved back along the symmetry axis (object frame ``axis`` through
+    ``offset``) so that the axis point ``offset`` sits where ``T_old`` had it, along the
+    axis; returns the pose and the shift (m) undone. Rotation and the motion across the
+    axis are kept."""
+    p = np.asarray(offset, dtype=float)
+    a_world = T_new[:3, :3] @ np.asarray(axis, dtype=float)
+    shift = float((apply(T_new, p[None])[0] - apply(T_old, p[None])[0]) @ a_world)
+    T = np.array(T_new, dtype=float)
+    T[:3, 3] -= shift * a_world
+    return T, shift
+
+
+@dataclass
+class Refined:
+    """ICP results of many starting poses: poses (N, 4, 4), each one's :func:`fit_cost`,
+    the axial shift undone (m, 0 where the cloud supported it) and which are kept."""
+
+    poses: np.ndarray
+    costs: np.ndarray
+    axial_undone: np.ndarray
+    kept: np.ndarray
+    rmse: np.ndarray
+
+
+def refine_poses(
+    poses: np.ndarray,
+    cad_samples: np.ndarray,
+    cad_normals: np.ndarray,
+    cloud_world: np.ndarray,
+    axes: list[dict],
+    conf: dict,
+) -> Refined:
+    """:func:`trimmed_icp` from every pose, axial motion checked, results compared.
+
+    ``axes``: the model's continuous symmetries (``{axis, offset}``, object frame). Where
+    fewer than ``icp_axial_min_points`` cloud points lie on end faces of an axis, the
+    result's motion along it is undone (:func:`lock_axial`). Results whose
+    :func:`fit_cost` (cap ``icp_cost_tau_m``) is within ``1 + icp_cost_margin`` of the best
+    are kept: those in the basin that explains the cloud, whichever basin most starts fell in.
+    """
+    out, costs, undone, rmse = [], [], [], []
+    for T in np.asarray(poses, dtype=float):
+        r = trimmed_icp(T, cad_samples, cloud_world, conf["icp_t_std"], conf["icp_rounds"])
+        T_r, shift = r.T_obj2world, 0.0
+        for sym in axes:
+            support = axial_support(
+                T_r, cad_samples, cad_normals, cloud_world, sym["axis"], conf["icp_axial_tol_m"]
+            )
+            if support < conf["icp_axial_min_points"]:
+                T_r, moved = lock_axial(T_r, T, sym["axis"], sym["offset"])
+                shift += abs(moved)
+        out.append(T_r)
+        undone.append(shift)
+        rmse.append(r.rmse)
+        costs.append(fit_cost(T_r, cad_samples, cloud_world, conf["icp_cost_tau_m"]))
+    costs = np.asarray(costs)
+    kept = costs <= (1.0 + conf["icp_cost_margin"]) * costs.min()
+    return Refined(np.asarray(out), costs, np.asarray(undone), kept, np.asarray(rmse))

@@ -1,0 +1,1 @@
+"""Scores against labels (paper section 4): BOP metrics, the evaluate stage, the Table 2."""

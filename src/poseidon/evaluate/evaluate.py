@@ -1,0 +1,145 @@
+"""The evaluate stage: an object's poses and burial depth scored against its gt.json.
+
+Every labelled frame is one instance (as in the paper's section 4); a frame with no
+estimate counts as wrong. Per-frame errors are kept so dive tables can pool instances.
+Projections use the labelled K, as BOP does.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from poseidon.core.io import read_json, write_json
+from poseidon.evaluate import bop as ev
+from poseidon.geometry.render import Renderer
+from poseidon.geometry.transforms import make_T
+from poseidon.inputs.cad import CadModel
+
+NAN_VSD = [float("nan")] * len(ev.VSD_TAU_FRACTIONS)
+
+
+class PoseScorer:
+    """MSSD, MSPD and VSD of estimated ``T_obj2cam`` against labels for one object."""
+
+    def __init__(self, cad: CadModel, K: np.ndarray, width: int, height: int, vsd: bool = True):
+        self.mesh = cad.load_mesh()
+        self.pts = np.asarray(self.mesh.vertices)
+        self.syms = cad.symmetry_transforms(max_step_rad=2 * ev.BOP_MAX_SYM_DISC_STEP)
+        self.diameter = cad.diameter_bop_m
+        self.K = np.asarray(K, dtype=float)
+        self.width, self.height = int(width), int(height)
+        self.renderer = Renderer(self.width, self.height) if vsd else None
+
+    def errors(self, T_est: np.ndarray | None, T_gt: np.ndarray, T_floor2cam=None) -> dict:
+        if T_est is None:
+            return {"mssd_m": float("inf"), "mspd_px": float("inf"), "vsd": NAN_VSD}
+        R_e, t_e, R_g, t_g = T_est[:3, :3], T_est[:3, 3], T_gt[:3, :3], T_gt[:3, 3]
+        out = {
+            "mssd_m": ev.mssd(R_e, t_e, R_g, t_g, self.pts, self.syms),
+            "mspd_px": ev.mspd(R_e, t_e, R_g, t_g, self.K, self.pts, self.syms),
+        }
+        if self.renderer is not None:
+            out["vsd"] = ev.vsd_from_poses(
+                self.renderer,
+                self.mesh,
+                T_est,
+                T_gt,
+                self.K,
+                self.width,
+                self.height,
+                self.diameter,
+                T_floor2cam,
+            )
+        return out
+
+    def summary(self, per_frame: list[dict]) -> dict:
+        """The three average recalls over the instances of ``per_frame``."""
+        out = {
+            "n_instances": len(per_frame),
+            "ar_mssd": ev.ar_mssd([e["mssd_m"] for e in per_frame], self.diameter),
+            "ar_mspd": ev.ar_mspd([e["mspd_px"] for e in per_frame], self.width),
+        }
+        if self.renderer is not None:
+            out["ar_vsd"] = ev.ar_vsd(np.array([e["vsd"] for e in per_frame]))
+        return out
+
+
+def _gt_frames(gt: dict):
+    for stem, entry in sorted(gt["frames"].items()):
+        T_floor = entry.get("T_floor2cam")
+        yield stem, np.asarray(entry["T_obj2cam"]), None if T_floor is None else np.asarray(T_floor)
+
+
+def score_hypotheses(scorer: PoseScorer, gt: dict, hyps: dict) -> dict:
+    """Top-1 and best-of-H (lowest MSSD) recalls of the monocular hypotheses."""
+    top1, best = [], []
+    for stem, T_gt, T_floor in _gt_frames(gt):
+        frame = hyps.get("frames", {}).get(stem) or []
+        errs = [scorer.errors(make_T(h["R"], h["t"]), T_gt, T_floor) for h in frame]
+        if not errs:
+            errs = [scorer.errors(None, T_gt)]
+        top1.append(errs[0])
+        best.append(min(errs, key=lambda e: e["mssd_m"]))
+    return {"top1": scorer.summary(top1), "best_of_h": scorer.summary(best), "per_frame": top1}
+
+
+def score_final(scorer: PoseScorer, gt: dict, pose: dict) -> dict:
+    per = []
+    frames = pose.get("frames", {}) if pose.get("status") == "ok" else {}
+    for stem, T_gt, T_floor in _gt_frames(gt):
+        T = frames.get(stem, {}).get("T_obj2cam")
+        per.append(
+            {"stem": stem, **scorer.errors(None if T is None else np.asarray(T), T_gt, T_floor)}
+        )
+    return {**scorer.summary(per), "per_frame": per}
+
+
+def run_evaluate(
+    gt_json: Path,
+    pose_json: Path,
+    burial_json: Path,
+    hypotheses_json: Path,
+    cameras_json: Path,
+    cad: CadModel,
+    out_json: Path,
+    conf: dict | None = None,
+) -> dict:
+    """The evaluate stage: write ``metrics.json`` for one labelled object."""
+    conf = {"vsd": True, **(conf or {})}
+    gt, pose, burial = read_json(gt_json), read_json(pose_json), read_json(burial_json)
+    hyps, cams = read_json(hypotheses_json), read_json(cameras_json)
+    K = np.asarray(gt["K"], dtype=float)
+    any_cam = next(iter(cams.get("frames", {}).values()), {})
+    width = int(gt.get("width") or any_cam.get("width") or round(2 * K[0, 2]))
+    height = int(gt.get("height") or any_cam.get("height") or round(2 * K[1, 2]))
+    scorer = PoseScorer(cad, K, width, height, conf["vsd"])
+    result = {
+        "units": "m",
+        "stage": "evaluate",
+        "cad_model": cad.name,
+        "status": burial.get("status", "ok"),
+        "monocular": score_hypotheses(scorer, gt, hyps),
+        "multiview": score_final(scorer, gt, pose),
+    }
+    gt_depth = gt.get("burial_depth_m")
+    if gt_depth is not None and burial.get("status") == "ok":
+        gt_height = gt.get("oriented_height_m")
+        if gt_height is None and "T_obj2floor" in gt:
+            gt_height = ev.oriented_height(scorer.pts, np.asarray(gt["T_obj2floor"]))
+        errs = ev.burial_errors(
+            burial["burial_depth_m"], gt_depth, burial["oriented_height_m"], gt_height or np.nan
+        )
+        result["burial"] = {
+            "depth_est_m": burial["burial_depth_m"],
+            "depth_gt_m": gt_depth,
+            "depth_error_m": float(errs.depth_error),
+            "ratio_error": float(errs.ratio_error),
+        }
+    elif gt_depth is not None:
+        result["burial"] = {"depth_gt_m": gt_depth, "depth_error_m": None, "ratio_error": None}
+    if scorer.renderer is not None:
+        scorer.renderer.close()
+    write_json(out_json, result)
+    return result

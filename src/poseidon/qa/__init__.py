@@ -1,0 +1,1 @@
+"""QA pictures of each object: masks, hypotheses, final pose and seafloor over the frames."""

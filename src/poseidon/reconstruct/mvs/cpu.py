@@ -1,0 +1,435 @@
+"""CPU multi-view stereo: semi-global matching of rectified neighbour pairs, fused across views.
+
+Every registered view is paired with the neighbours whose median triangulation angle over the
+shared sparse points is closest to ``pair_angle_deg``; each pair is rectified (Fusiello's
+construction: a common rotation whose x axis is the baseline), matched with OpenCV's
+semi-global block matching over the disparity range the sparse points allow, and turned into a
+depth map of the reference view; a view's pair maps are merged by majority around their median.
+Fusion keeps a pixel's point only where the depth maps of at least ``min_consistent`` other
+views agree with it (``depth_tol``, relative), which removes marine snow and mismatches,
+averages the agreeing estimates, and marks the agreeing pixels as used so each surface point is
+written once (from every ``pixel_step``-th row and column of the view that first sees it).
+Normals come from the smoothed depth map.
+
+SGM was chosen over plane sweeping because OpenCV's implementation is fast and robust on two
+cores; pairs are small-baseline in survey clips, which rectifies well. On the evaluation clips
+(benchmarks/eval_workflow.py) the depth noise of a weakly textured barrel 3-4 m away fell most
+with more and wider pairs and a larger window (4 pairs at 10 deg, block 9; 2 at 6 deg, block 5
+before); wider still (14 deg) loses coverage to occlusion, and matching upsampled frames did not
+help.
+"""
+
+from __future__ import annotations
+
+import sys
+import warnings
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from poseidon.reconstruct.mvs.base import DenseBackend, SparseModel, SparseView, load_sparse
+from poseidon.reconstruct.segment_cloud import PointCloud
+
+
+def scaled_view(view: SparseView, scale: float) -> SparseView:
+    """The view with intrinsics for images resized by ``scale`` (pixel centres at integers)."""
+    K = view.K.copy()
+    K[:2, :2] *= scale
+    K[:2, 2] = (K[:2, 2] + 0.5) * scale - 0.5
+    w, h = round(view.width * scale), round(view.height * scale)
+    return SparseView(view.name, K, view.R, view.t, w, h, view.point_idx)
+
+
+def triangulation_angles(a: SparseView, b: SparseView, xyz: np.ndarray) -> np.ndarray:
+    """Angle (rad) at each point between the rays to the two camera centres."""
+    ra = a.center - xyz
+    rb = b.center - xyz
+    cos = np.sum(ra * rb, axis=1) / (np.linalg.norm(ra, axis=1) * np.linalg.norm(rb, axis=1))
+    return np.arccos(np.clip(cos, -1.0, 1.0))
+
+
+def select_pairs(model: SparseModel, conf: dict) -> dict[int, list[int]]:
+    """Stereo partner candidates of each view, best first: angle in range, closest to the
+    target, enough shared points (a view uses the first ``pairs_per_view`` that rectify)."""
+    sets = [set(v.point_idx.tolist()) for v in model.views]
+    target = np.deg2rad(conf["pair_angle_deg"])
+    lo, hi = np.deg2rad(conf["min_angle_deg"]), np.deg2rad(conf["max_angle_deg"])
+    pairs = {}
+    for i, vi in enumerate(model.views):
+        scored = []
+        for j, vj in enumerate(model.views):
+            shared = sets[i] & sets[j]
+            if j == i or len(shared) < conf["min_shared_points"]:
+                continue
+            angle = float(np.median(triangulation_angles(vi, vj, model.xyz[list(shared)])))
+            if lo <= angle <= hi:
+                scored.append((abs(angle - target), j))
+        pairs[i] = [j for _, j in sorted(scored)]
+    return pairs
+
+
+def neighbours(model: SparseModel, count: int) -> dict[int, list[int]]:
+    """The ``count`` views sharing the most sparse points with each view."""
+    sets = [set(v.point_idx.tolist()) for v in model.views]
+    out = {}
+    for i in range(len(sets)):
+        shared = [(len(sets[i] & sets[j]), j) for j in range(len(sets)) if j != i]
+        out[i] = [j for n, j in sorted(shared, reverse=True)[:count] if n > 0]
+    return out
+
+
+class Rectified:
+    """A rectified pair (Fusiello): shared rotation ``R`` (world to rectified), focal ``f``,
+    per-view principal points; view b sits at +``baseline`` along the rectified x axis.
+
+    Each rectified image holds its whole view. Where that cannot be (a wide-angle view whose
+    corner rays point away from the rectified image plane, or rectified images over
+    ``max_growth`` times a frame) it holds what the view sees within ``MAX_RAY_DEG`` of the
+    rectified axis, cropped to the span of the pair's shared sparse points ``xyz`` (with a
+    margin of ``margin`` times that span): the part both views see. ``ok`` is False, with
+    ``why``, where even that leaves nothing or too large an image.
+    """
+
+    MAX_RAY_DEG = 75.0
+
+    def __init__(
+        self,
+        a: SparseView,
+        b: SparseView,
+        max_growth: float,
+        xyz: np.ndarray | None = None,
+        margin: float = 0.25,
+    ):
+        self.a, self.b = a, b
+        x = b.center - a.center
+        self.baseline = float(np.linalg.norm(x))
+        x /= self.baseline
+        y = np.cross(a.R[2] + b.R[2], x)
+        self.f = float(np.mean([a.K[0, 0], a.K[1, 1], b.K[0, 0], b.K[1, 1]]))
+        self.ok, self.why = True, ""
+        if np.linalg.norm(y) < 1e-6:
+            self.R = np.eye(3)
+            self._fail("the views look along their baseline")
+            return
+        y /= np.linalg.norm(y)
+        self.R = np.stack([x, y, np.cross(x, y)])
+        whole = [self._bounds(v) for v in (a, b)]
+        if all(bd is not None for bd in whole):
+            self._frame(*whole)
+            if self._growth() <= max_growth:
+                return
+        cropped = [self._bounds(v, xyz, margin) for v in (a, b)]
+        if any(bd is None for bd in cropped):
+            self._fail("no part of a view faces the rectified image plane")
+            return
+        self._frame(*cropped)
+        if self._growth() > max_growth:
+            self._fail(f"rectified images would be {self._growth():.1f} x a frame")
+
+    def _frame(self, bounds_a, bounds_b) -> None:
+        """Principal points and sizes of the rectified images of the two views' boxes."""
+        (lo_a, hi_a), (lo_b, hi_b) = bounds_a, bounds_b
+        self.cy = -min(lo_a[1], lo_b[1])
+        height = max(hi_a[1], hi_b[1]) + self.cy
+        self.cx = {"a": -lo_a[0], "b": -lo_b[0]}
+        self.size = {
+            "a": (int(np.ceil(hi_a[0] - lo_a[0])) + 1, int(np.ceil(height)) + 1),
+            "b": (int(np.ceil(hi_b[0] - lo_b[0])) + 1, int(np.ceil(height)) + 1),
+        }
+
+    def _growth(self) -> float:
+        return max(w * h for w, h in self.size.values()) / (self.a.width * self.a.height)
+
+    def _fail(self, why: str) -> None:
+        self.ok, self.why = False, why
+        self.cx, self.cy, self.size = {"a": 0.0, "b": 0.0}, 0.0, {"a": (0, 0), "b": (0, 0)}
+
+    def rotation(self, v: SparseView) -> np.ndarray:
+        """Rotation from camera v to the rectified frame."""
+        return self.R @ v.R.T
+
+    def _bounds(self, v: SparseView, xyz: np.ndarray | None = None, margin: float = 0.0):
+        """Rectified-plane box (lo, hi) of the view: of all its pixels (None if a ray points
+        away), or, given the shared points ``xyz``, of its pixels within ``MAX_RAY_DEG`` of the
+        rectified axis cropped to the points' span (None where nothing is left)."""
+        n = 32
+        border = np.concatenate(
+            [
+                np.column_stack([np.linspace(0, v.width - 1, n), np.full(n, edge)])
+                for edge in (0.0, v.height - 1.0)
+            ]
+            + [
+                np.column_stack([np.full(n, edge), np.linspace(0, v.height - 1, n)])
+                for edge in (0.0, v.width - 1.0)
+            ]
+        )
+        rays = np.column_stack([border, np.ones(len(border))]) @ np.linalg.inv(v.K).T
+        rays = rays @ self.rotation(v).T
+        rays /= np.linalg.norm(rays, axis=1, keepdims=True)
+        ahead = rays[:, 2] > np.cos(np.deg2rad(self.MAX_RAY_DEG))
+        if (xyz is None and not ahead.all()) or ahead.sum() < 3:
+            return None
+        xy = self.f * rays[ahead, :2] / rays[ahead, 2:]
+        lo, hi = xy.min(axis=0), xy.max(axis=0)
+        if xyz is not None and len(xyz):
+            cam = (xyz - v.center) @ self.R.T
+            cam = cam[cam[:, 2] > 0]
+            if len(cam):
+                pts = self.f * cam[:, :2] / cam[:, 2:]
+                p_lo, p_hi = pts.min(axis=0), pts.max(axis=0)
+                pad = margin * (p_hi - p_lo) + 16.0
+                lo, hi = np.maximum(lo, p_lo - pad), np.minimum(hi, p_hi + pad)
+        if np.any(hi - lo < 8):
+            return None
+        return lo, hi
+
+    def homography(self, key: str) -> np.ndarray:
+        """Pixel homography from view ``key`` ("a" or "b") to its rectified image."""
+        v = self.a if key == "a" else self.b
+        Kr = np.array([[self.f, 0, self.cx[key]], [0, self.f, self.cy], [0, 0, 1.0]])
+        return Kr @ self.rotation(v) @ np.linalg.inv(v.K)
+
+    def disparity(self, xyz: np.ndarray) -> np.ndarray:
+        """Rectified disparity x_a - x_b of world points (principal point offsets included)."""
+        za = (xyz - self.a.center) @ self.R.T
+        zb = (xyz - self.b.center) @ self.R.T
+        xa = self.f * za[:, 0] / za[:, 2] + self.cx["a"]
+        xb = self.f * zb[:, 0] / zb[:, 2] + self.cx["b"]
+        return xa - xb
+
+
+def _sgbm(conf: dict, min_disp: int, num_disp: int) -> cv2.StereoSGBM:
+    bs = conf["block_size"]
+    return cv2.StereoSGBM_create(
+        minDisparity=min_disp,
+        numDisparities=num_disp,
+        blockSize=bs,
+        P1=8 * bs * bs,
+        P2=32 * bs * bs,
+        disp12MaxDiff=1,
+        preFilterCap=63,
+        uniquenessRatio=conf["uniqueness_ratio"],
+        speckleWindowSize=conf["speckle_window"],
+        speckleRange=2,
+        mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY,
+    )
+
+
+def pair_depth(
+    rect: Rectified, grey_a: np.ndarray, grey_b: np.ndarray, xyz: np.ndarray, conf: dict
+) -> np.ndarray | None:
+    """Depth map (z in camera a, 0 = none) of view a from its rectified pair with view b."""
+    d = rect.disparity(xyz)
+    d = d[np.isfinite(d)]
+    if len(d) < 10:
+        return None
+    lo, hi = np.percentile(d, [1, 99])
+    margin = conf["disparity_margin"] * (hi - lo) + 4.0
+    min_disp = int(np.floor(lo - margin))
+    num_disp = int(np.ceil((hi + margin - min_disp) / 16.0)) * 16
+    if num_disp > conf["max_disparities"]:
+        return None
+    Ha, Hb = rect.homography("a"), rect.homography("b")
+    ra = cv2.warpPerspective(grey_a, Ha, rect.size["a"], flags=cv2.INTER_LINEAR)
+    rb = cv2.warpPerspective(grey_b, Hb, rect.size["b"], flags=cv2.INTER_LINEAR)
+    width = max(ra.shape[1], rb.shape[1])
+    ra = cv2.copyMakeBorder(ra, 0, 0, 0, width - ra.shape[1], cv2.BORDER_CONSTANT)
+    rb = cv2.copyMakeBorder(rb, 0, 0, 0, width - rb.shape[1], cv2.BORDER_CONSTANT)
+    disp = _sgbm(conf, min_disp, num_disp).compute(ra, rb).astype(np.float32) / 16.0
+    disp[disp < min_disp] = np.nan
+    h, w = grey_a.shape
+    u, v = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
+    q = cv2.perspectiveTransform(np.dstack([u, v]).reshape(-1, 1, 2), Ha).reshape(h, w, 2)
+    # Rays of view a in the rectified frame: the rectified depth over the ray's z is view a's z.
+    # Pixels whose ray points away from the rectified plane map to nothing.
+    M = rect.rotation(rect.a) @ np.linalg.inv(rect.a.K)
+    rays = np.einsum("hwj,kj->hwk", np.dstack([u, v, np.ones_like(u)]), M)
+    q[rays[..., 2] <= 1e-6] = -1.0
+    sampled = cv2.remap(disp, q[..., 0], q[..., 1], cv2.INTER_NEAREST, borderValue=np.nan)
+    sampled -= rect.cx["a"] - rect.cx["b"]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        depth = rect.f * rect.baseline / sampled / rays[..., 2]
+    depth[~np.isfinite(depth) | ~(sampled > 0) | (depth < 0)] = 0.0
+    return depth.astype(np.float32)
+
+
+def merge_depths(depths: list[np.ndarray], tol: float) -> np.ndarray:
+    """One depth map from a view's pairs: at each pixel the mean of the estimates within ``tol``
+    (relative) of their median, kept where they are at least half of the estimates there."""
+    stack = np.stack(depths)
+    valid = stack > 0
+    n = valid.sum(axis=0)
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN pixels: no estimate
+        med = np.nanmedian(np.where(valid, stack, np.nan), axis=0)
+        inlier = valid & (np.abs(stack - med) <= tol * med)
+    k = inlier.sum(axis=0)
+    mean = np.where(inlier, stack, 0.0).sum(axis=0) / np.maximum(k, 1)
+    mean[(k == 0) | (2 * k < n)] = 0.0
+    return mean.astype(np.float32)
+
+
+def backproject(view: SparseView, depth: np.ndarray, ij: np.ndarray) -> np.ndarray:
+    """World points of pixels ``ij`` (N, 2: column, row) at their depth.
+
+    Products with 3x3 rotations use einsum: BLAS threads on them crawl on a busy shared CPU.
+    """
+    z = depth[ij[:, 1], ij[:, 0]].astype(float)
+    cam = np.column_stack([(ij - view.K[:2, 2]) / np.diag(view.K)[:2] * z[:, None], z])
+    return np.einsum("nj,jk->nk", cam - view.t, view.R)
+
+
+def depth_normals(view: SparseView, depth: np.ndarray, step: int = 2) -> np.ndarray:
+    """(H, W, 3) world normals from the box-smoothed depth map, facing the camera."""
+    valid = (depth > 0).astype(np.float32)
+    k = (2 * step + 1,) * 2
+    den = cv2.boxFilter(valid, -1, k, normalize=False)
+    smooth = cv2.boxFilter(depth * valid, -1, k, normalize=False) / np.maximum(den, 1e-6)
+    h, w = depth.shape
+    u, v = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
+    P = np.dstack([(u - view.K[0, 2]) / view.K[0, 0], (v - view.K[1, 2]) / view.K[1, 1]])
+    P = np.dstack([P * smooth[..., None], smooth])
+    du = np.roll(P, -step, axis=1) - np.roll(P, step, axis=1)
+    dv = np.roll(P, -step, axis=0) - np.roll(P, step, axis=0)
+    n = np.cross(du, dv)
+    n /= np.maximum(np.linalg.norm(n, axis=2, keepdims=True), 1e-12)
+    flip = np.sum(n * P, axis=2) > 0
+    n[flip] *= -1.0
+    return np.einsum("hwj,jk->hwk", n, view.R)
+
+
+def fuse(
+    views: list[SparseView],
+    depths: list[np.ndarray],
+    colors: list[np.ndarray],
+    near: dict[int, list[int]],
+    conf: dict,
+) -> PointCloud:
+    """Geometrically consistent points of all depth maps, each surface pixel once."""
+    used = [np.zeros(d.shape, bool) for d in depths]
+    pts, cols, nors = [], [], []
+    tol, step = conf["depth_tol"], conf["pixel_step"]
+    for i, view in enumerate(views):
+        seeds = np.zeros(depths[i].shape, bool)
+        seeds[::step, ::step] = True
+        rows, columns = np.nonzero(seeds & (depths[i] > 0) & ~used[i])
+        ij = np.column_stack([columns, rows])
+        if len(ij) == 0:
+            continue
+        X = backproject(view, depths[i], ij)
+        total = X.copy()
+        count = np.zeros(len(X), np.int32)
+        hits = []
+        for j in near[i]:
+            vj = views[j]
+            cam = np.einsum("nj,kj->nk", X, vj.R) + vj.t
+            z = cam[:, 2]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                uv = cam[:, :2] / z[:, None] * np.diag(vj.K)[:2] + vj.K[:2, 2]
+            px = np.round(uv).astype(np.int64)
+            ok = (z > 0) & (px[:, 0] >= 0) & (px[:, 0] < vj.width)
+            ok &= (px[:, 1] >= 0) & (px[:, 1] < vj.height)
+            dj = np.zeros(len(X), np.float32)
+            dj[ok] = depths[j][px[ok, 1], px[ok, 0]]
+            ok &= (dj > 0) & (np.abs(dj - z) < tol * z)
+            if ok.any():
+                total[ok] += backproject(vj, depths[j], px[ok])
+                count[ok] += 1
+                hits.append((j, px, ok))
+        keep = count >= conf["min_consistent"]
+        for j, px, ok in hits:
+            sel = ok & keep
+            used[j][px[sel, 1], px[sel, 0]] = True
+        ij = ij[keep]
+        pts.append(total[keep] / (count[keep, None] + 1))
+        cols.append(colors[i][ij[:, 1], ij[:, 0], ::-1])
+        nors.append(depth_normals(view, depths[i])[ij[:, 1], ij[:, 0]].astype(np.float32))
+    if not pts:
+        return PointCloud(
+            np.zeros((0, 3)), np.zeros((0, 3), np.uint8), np.zeros((0, 3), np.float32)
+        )
+    return PointCloud(np.concatenate(pts), np.concatenate(cols), np.concatenate(nors))
+
+
+class CpuMvs(DenseBackend):
+    """Rectified-pair SGM depth maps fused with a geometric consistency check (CPU)."""
+
+    name = "cpu"
+    default_conf = {
+        "max_image_size": 1280,
+        "pair_angle_deg": 10.0,
+        "min_angle_deg": 2.0,
+        "max_angle_deg": 20.0,
+        "pairs_per_view": 4,
+        "min_shared_points": 30,
+        "block_size": 9,
+        "uniqueness_ratio": 10,
+        "speckle_window": 100,
+        "disparity_margin": 0.25,
+        "max_disparities": 512,
+        "max_rectified_growth": 4.0,
+        "consistency_views": 8,
+        "min_consistent": 2,
+        "depth_tol": 0.01,
+        "pixel_step": 2,
+        "clahe_clip": 2.0,
+        "num_threads": -1,
+    }
+
+    def _images(self, views: list[SparseView], image_dir: Path, scale: float):
+        clahe = (
+            cv2.createCLAHE(self.conf["clahe_clip"], (8, 8)) if self.conf["clahe_clip"] else None
+        )
+        greys, colors = [], []
+        for v in views:
+            path = Path(image_dir) / v.name
+            img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+            if img is None:
+                raise ValueError(f"{path}: cannot be decoded as an image")
+            if scale != 1.0:
+                img = cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+            grey = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+            greys.append(clahe.apply(grey) if clahe is not None else grey)
+            colors.append(img)
+        return greys, colors
+
+    def reconstruct(self, sfm_dir: Path, image_dir: Path, work_dir: Path) -> PointCloud:
+        conf = self.conf
+        if conf["num_threads"] > 0:
+            cv2.setNumThreads(conf["num_threads"])
+        model = load_sparse(sfm_dir)
+        first = model.views[0]
+        scale = min(1.0, conf["max_image_size"] / max(first.width, first.height))
+        views = [scaled_view(v, scale) for v in model.views]
+        model = SparseModel(views, model.xyz)
+        greys, colors = self._images(views, image_dir, scale)
+        pairs = select_pairs(model, conf)
+        self.info = {"pairs": 0, "skipped_pairs": []}
+        depths = [self.view_depth(i, model, pairs[i], greys) for i in range(len(views))]
+        return fuse(views, depths, colors, neighbours(model, conf["consistency_views"]), conf)
+
+    def view_depth(
+        self, i: int, model: SparseModel, candidates: list[int], greys: list[np.ndarray]
+    ) -> np.ndarray:
+        """Depth map of view ``i`` merged from its first ``pairs_per_view`` partners among
+        ``candidates`` that rectify and match; a pair that does not is skipped, and logged."""
+        conf, view = self.conf, model.views[i]
+        maps = []
+        for j in candidates:
+            if len(maps) == conf["pairs_per_view"]:
+                break
+            other = model.views[j]
+            xyz = model.xyz[np.intersect1d(view.point_idx, other.point_idx)]
+            rect = Rectified(view, other, conf["max_rectified_growth"], xyz)
+            d = pair_depth(rect, greys[i], greys[j], xyz, conf) if rect.ok else None
+            if d is None:
+                why = rect.why or "no disparity range the sparse points allow"
+                print(f"dense: pair {view.name} - {other.name} skipped: {why}", file=sys.stderr)
+                self.info.setdefault("skipped_pairs", []).append([view.name, other.name, why])
+                continue
+            maps.append(d)
+        self.info["pairs"] = self.info.get("pairs", 0) + len(maps)
+        if not maps:
+            return np.zeros((view.height, view.width), np.float32)
+        return merge_depths(maps, conf["depth_tol"])

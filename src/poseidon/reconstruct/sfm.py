@@ -1,0 +1,402 @@
+"""The sfm stage (paper 3.7): COLMAP structure-from-motion of one clip, in-process with pycolmap.
+
+SIFT on contrast-equalised frames (deep-sea footage is dark and flat), sequential matching
+along the clip (exhaustive for short clips, where a wide baseline between few frames needs
+every pair), incremental mapping with one shared camera: unknown intrinsics (focal length,
+radial distortion, then the principal point) are refined, the dive's known camera is held
+fixed. The largest model is kept; the undistort stage then takes its lens out of the frames.
+
+COLMAP's sequential matcher pairs images by database id, not by name, so the frames are added
+to the database one by one in time order (name order, as in the dive format).
+
+COLMAP puts the origin of pixel coordinates at the corner of the first pixel, OpenCV at its
+centre: principal points are shifted by half a pixel on the way in and out (``to_opencv``).
+"""
+
+from __future__ import annotations
+
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pycolmap
+
+from poseidon.core.io import write_json
+from poseidon.geometry.camera import camera_error
+from poseidon.geometry.transforms import invert
+
+IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg"}
+
+default_conf = {
+    "camera_model": "RADIAL",
+    "refine_principal_point": True,
+    "principal_point_min_frames": 20,
+    "focal_length_factor": 0.7,
+    "retry_focal_factors": [0.5, 0.8, 1.6],
+    "retry_below": 0.8,
+    "max_num_features": 4096,
+    "peak_threshold": 0.004,
+    "clahe_clip": 2.0,
+    "matching": "auto",
+    "overlap": 10,
+    "quadratic_overlap": False,
+    "exhaustive_max_images": 50,
+    "min_num_inliers": 15,
+    "num_threads": -1,
+    "seed": 0,
+}
+
+
+class SfmError(RuntimeError):
+    """Structure-from-motion could not reconstruct the clip."""
+
+
+def list_images(image_dir: Path) -> list[str]:
+    """Image file names of ``image_dir`` in time order (name order)."""
+    names = sorted(p.name for p in Path(image_dir).iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+    if not names:
+        raise SfmError(f"{image_dir}: no images to reconstruct")
+    return names
+
+
+def to_opencv(K: np.ndarray) -> np.ndarray:
+    """OpenCV intrinsics (pixel centres at integers) of a COLMAP calibration matrix."""
+    K = np.array(K, dtype=float)
+    K[:2, 2] -= 0.5
+    return K
+
+
+def known_camera(camera: dict | None, crop: list[int] | None = None) -> tuple[str, list] | None:
+    """COLMAP (model, params) of the dive's known camera, principal point moved into the crop.
+
+    ``camera`` is dive.yaml's ``{model, params}`` of the full frame in COLMAP's parameter
+    order (e.g. OPENCV: ``[fx, fy, cx, cy, k1, k2, p1, p2]``) and OpenCV pixels (the centre of
+    the first pixel is 0, 0); ``crop`` is the dive's ``[x0, y0, x1, y1]``.
+    """
+    if not camera:
+        return None
+    why = camera_error(camera)
+    if why:
+        raise ValueError(f"dive.yaml {why}")
+    model, params = camera["model"], [float(p) for p in camera["params"]]
+    probe = pycolmap.Camera.create_from_model_name(0, model, 1.0, 2, 2)
+    ix, iy = probe.principal_point_idxs()
+    x0, y0 = (crop[0], crop[1]) if crop else (0, 0)
+    params[ix] += 0.5 - x0
+    params[iy] += 0.5 - y0
+    return model, params
+
+
+def camera_dict(cam: pycolmap.Camera) -> dict:
+    """A COLMAP camera as JSON: model, params in OpenCV pixels (as dive.yaml's), size."""
+    params = [float(p) for p in cam.params]
+    for i in cam.principal_point_idxs():
+        params[i] -= 0.5
+    return {
+        "model": cam.model.name,
+        "params": params,
+        "width": int(cam.width),
+        "height": int(cam.height),
+    }
+
+
+def colmap_camera(camera: dict) -> pycolmap.Camera:
+    """The COLMAP camera of a :func:`camera_dict`."""
+    cam = pycolmap.Camera(
+        model=camera["model"],
+        width=camera["width"],
+        height=camera["height"],
+        params=camera["params"],
+    )
+    params = cam.params.copy()
+    params[cam.principal_point_idxs()] += 0.5
+    cam.params = params
+    return cam
+
+
+def _contrast_copies(image_dir: Path, names: list[str], out_dir: Path, clip: float) -> Path:
+    """Grey CLAHE copies of the frames for feature extraction (same names)."""
+    clahe = cv2.createCLAHE(clipLimit=clip, tileGridSize=(8, 8))
+    for name in names:
+        grey = cv2.imread(str(image_dir / name), cv2.IMREAD_GRAYSCALE)
+        if grey is None:
+            raise SfmError(f"{image_dir / name}: cannot be decoded as an image")
+        cv2.imwrite(str(out_dir / name), clahe.apply(grey))
+    return out_dir
+
+
+def _reader_options(conf: dict, camera: tuple[str, list] | None) -> pycolmap.ImageReaderOptions:
+    opts = pycolmap.ImageReaderOptions()
+    opts.default_focal_length_factor = conf["focal_length_factor"]
+    if camera is None:
+        opts.camera_model = conf["camera_model"]
+    else:
+        opts.camera_model = camera[0]
+        opts.camera_params = ",".join(f"{p:.10g}" for p in camera[1])
+    return opts
+
+
+def create_database(
+    database: Path, image_dir: Path, names: list[str], reader: pycolmap.ImageReaderOptions
+) -> None:
+    """A database with one shared camera and the images added in the order of ``names``."""
+    pycolmap.Database.open(database).close()
+    for i, name in enumerate(names):
+        if i == 1:
+            reader.existing_camera_id = 1
+        pycolmap.import_images(
+            database, image_dir, pycolmap.CameraMode.SINGLE, image_names=[name], options=reader
+        )
+
+
+def extract(database: Path, image_dir: Path, names: list[str], conf: dict, reader) -> None:
+    """SIFT keypoints and descriptors of every image into the database."""
+    opts = pycolmap.FeatureExtractionOptions()
+    opts.num_threads = conf["num_threads"]
+    opts.sift.max_num_features = conf["max_num_features"]
+    opts.sift.peak_threshold = conf["peak_threshold"]
+    pycolmap.extract_features(
+        database,
+        image_dir,
+        image_names=names,
+        camera_mode=pycolmap.CameraMode.SINGLE,
+        reader_options=reader,
+        extraction_options=opts,
+        device=pycolmap.Device.auto,
+    )
+
+
+def matching_mode(conf: dict, n_images: int) -> str:
+    """``sequential`` or ``exhaustive``: ``auto`` takes every pair of a short clip."""
+    mode = conf["matching"]
+    if mode == "auto":
+        return "exhaustive" if n_images <= conf["exhaustive_max_images"] else "sequential"
+    if mode not in ("sequential", "exhaustive"):
+        raise ValueError(f"sfm.matching: expected auto, sequential or exhaustive, got {mode!r}")
+    return mode
+
+
+def match(database: Path, mode: str, conf: dict) -> None:
+    """Match image pairs and verify them geometrically (two-view geometry)."""
+    opts = pycolmap.FeatureMatchingOptions()
+    opts.num_threads = conf["num_threads"]
+    verify = pycolmap.TwoViewGeometryOptions()
+    verify.min_num_inliers = conf["min_num_inliers"]
+    verify.ransac.random_seed = conf["seed"]
+    if mode == "sequential":
+        pairing = pycolmap.SequentialPairingOptions()
+        pairing.overlap = conf["overlap"]
+        pairing.quadratic_overlap = conf["quadratic_overlap"]
+        pycolmap.match_sequential(database, opts, pairing, verify, device=pycolmap.Device.auto)
+    else:
+        pycolmap.match_exhaustive(
+            database,
+            opts,
+            pycolmap.ExhaustivePairingOptions(),
+            verify,
+            device=pycolmap.Device.auto,
+        )
+
+
+def map_incremental(
+    database: Path, image_dir: Path, work_dir: Path, conf: dict, fixed_intrinsics: bool
+) -> pycolmap.Reconstruction:
+    """Incremental mapping; the model with the most registered images."""
+    opts = pycolmap.IncrementalPipelineOptions()
+    opts.num_threads = conf["num_threads"]
+    opts.random_seed = conf["seed"]
+    opts.min_num_matches = conf["min_num_inliers"]
+    opts.ba_refine_focal_length = not fixed_intrinsics
+    # The principal point is refined only in the final adjustment (refine_principal_point):
+    # COLMAP's mapper drifts it while few images constrain it.
+    opts.ba_refine_principal_point = False
+    opts.ba_refine_extra_params = not fixed_intrinsics
+    opts.mapper.abs_pose_refine_focal_length = not fixed_intrinsics
+    opts.mapper.abs_pose_refine_extra_params = not fixed_intrinsics
+    models = pycolmap.incremental_mapping(database, image_dir, work_dir, opts)
+    if not models:
+        raise SfmError(
+            f"{database}: COLMAP registered no image pair; the clip may lack texture or overlap"
+        )
+    return max(models.values(), key=lambda r: (r.num_reg_images(), r.num_points3D()))
+
+
+def _set_focal_prior(database: Path, factor: float) -> None:
+    """The shared camera's focal length (its starting value) at ``factor`` x the larger side."""
+    db = pycolmap.Database.open(database)
+    try:
+        cam = db.read_camera(1)
+        params = cam.params.copy()
+        params[cam.focal_length_idxs()] = factor * max(cam.width, cam.height)
+        cam.params = params
+        db.update_camera(cam)
+    finally:
+        db.close()
+
+
+def _model_rank(rec: pycolmap.Reconstruction) -> tuple[int, float]:
+    return rec.num_reg_images(), -rec.compute_mean_reprojection_error()
+
+
+def map_robustly(
+    database: Path, image_dir: Path, work_dir: Path, conf: dict, n_images: int
+) -> pycolmap.Reconstruction:
+    """Incremental mapping of unknown intrinsics from the configured focal-length prior and,
+    where that registers fewer than ``retry_below`` of the frames, again from each of
+    ``retry_focal_factors``; the model with the most frames (then the lowest reprojection
+    error) is kept. A wide-angle lens is 2-3 times shorter than COLMAP's usual prior, and a
+    mapper that starts that far off with strong distortion can lose all but two frames."""
+    best, error = None, None
+    for k, factor in enumerate([conf["focal_length_factor"], *conf["retry_focal_factors"]]):
+        if best is not None and best.num_reg_images() >= conf["retry_below"] * n_images:
+            break
+        if k:
+            print(
+                f"sfm: {best.num_reg_images() if best else 0} of {n_images} frames registered; "
+                f"mapping again from a focal length of {factor:g} x the larger side",
+                file=sys.stderr,
+            )
+            _set_focal_prior(database, factor)
+        out = Path(work_dir) / f"models-{k}"
+        out.mkdir()
+        try:
+            rec = map_incremental(database, image_dir, out, conf, fixed_intrinsics=False)
+        except SfmError as exc:
+            error = exc
+            continue
+        if best is None or _model_rank(rec) > _model_rank(best):
+            best = rec
+    if best is None:
+        raise error
+    return best
+
+
+def refine_principal_point(rec: pycolmap.Reconstruction, num_threads: int) -> None:
+    """Global bundle adjustment of the whole model with f, cx and cy free."""
+    opts = pycolmap.BundleAdjustmentOptions()
+    opts.refine_principal_point = True
+    opts.print_summary = False
+    opts.ceres.solver_options.num_threads = num_threads
+    pycolmap.bundle_adjustment(rec, opts)
+
+
+def reprojection_errors(rec: pycolmap.Reconstruction) -> np.ndarray:
+    """Reprojection error (px) of every observation of every 3D point."""
+    errors = []
+    for image in rec.images.values():
+        if not image.has_pose:
+            continue
+        obs = [p for p in image.points2D if p.has_point3D()]
+        if not obs:
+            continue
+        xy = np.array([p.xy for p in obs])
+        xyz = np.array([rec.points3D[p.point3D_id].xyz for p in obs])
+        uv = image.camera.img_from_cam(image.cam_from_world() * xyz, check_cheirality=False)
+        errors.append(np.linalg.norm(uv - xy, axis=1))
+    return np.concatenate(errors) if errors else np.zeros(0)
+
+
+def cameras_report(rec: pycolmap.Reconstruction, names: list[str]) -> dict:
+    """sfm.json: the estimated camera (lens included), K and T_cam2world of each registered
+    frame (COLMAP frame), failed frames."""
+    frames = {}
+    camera = None
+    for image in sorted(rec.images.values(), key=lambda im: im.name):
+        if not image.has_pose:
+            continue
+        cam = image.camera
+        camera = camera or camera_dict(cam)
+        T_world2cam = np.vstack([image.cam_from_world().matrix(), [0.0, 0.0, 0.0, 1.0]])
+        frames[Path(image.name).stem] = {
+            "K": to_opencv(cam.calibration_matrix()),
+            "T_cam2world": invert(T_world2cam),
+            "width": int(cam.width),
+            "height": int(cam.height),
+        }
+    errors = reprojection_errors(rec)
+    return {
+        "units": "unscaled",
+        "stage": "sfm",
+        "status": "ok",
+        "camera": camera,
+        "frames": frames,
+        "failed": [Path(n).stem for n in names if Path(n).stem not in frames],
+        "reprojection_error_px": float(np.median(errors)) if len(errors) else None,
+        "n_points3D": int(rec.num_points3D()),
+    }
+
+
+def main(
+    conf: dict,
+    image_dir: Path,
+    output_dir: Path,
+    report_json: Path,
+    camera: dict | None = None,
+    crop: list[int] | None = None,
+) -> Path:
+    """Reconstruct the frames of ``image_dir`` into ``output_dir`` (COLMAP model and
+    database.db) and write ``report_json`` (sfm.json); ``camera``/``crop`` are dive.yaml's.
+    Returns ``output_dir``. COLMAP logs to stderr (file descriptor 2). A clip COLMAP cannot
+    reconstruct gets an sfm.json with no frames and a ``status`` saying why, which the
+    object's later stages pass on: one such object never stops the dive."""
+    conf = {**default_conf, **(conf or {})}
+    image_dir, output_dir = Path(image_dir), Path(output_dir)
+    known = known_camera(camera, crop)
+    if output_dir.exists():
+        shutil.rmtree(output_dir)
+    output_dir.mkdir(parents=True)
+    names = sorted(p.name for p in image_dir.iterdir()) if image_dir.is_dir() else []
+    try:
+        names = list_images(image_dir)
+        report = reconstruct(conf, image_dir, output_dir, names, known)
+    except SfmError as exc:
+        print(f"sfm failed: {exc}", file=sys.stderr)
+        report = failed_report(names, f"sfm: {exc}")
+    write_json(report_json, report)
+    return output_dir
+
+
+def failed_report(names: list[str], status: str) -> dict:
+    """sfm.json of a clip that could not be reconstructed: no frames, every one failed."""
+    return {
+        "units": "unscaled",
+        "stage": "sfm",
+        "status": status,
+        "camera": None,
+        "frames": {},
+        "failed": [Path(n).stem for n in names],
+        "reprojection_error_px": None,
+        "n_points3D": 0,
+    }
+
+
+def reconstruct(
+    conf: dict, image_dir: Path, output_dir: Path, names: list[str], known: tuple | None
+) -> dict:
+    """SIFT, matching and incremental mapping into ``output_dir``; the sfm.json content."""
+    mode = matching_mode(conf, len(names))
+    database = output_dir / "database.db"
+    pycolmap.set_random_seed(conf["seed"])
+    reader = _reader_options(conf, known)
+    with tempfile.TemporaryDirectory(dir=output_dir) as tmp:
+        tmp = Path(tmp)
+        features_dir = image_dir
+        if conf["clahe_clip"] > 0:
+            features_dir = _contrast_copies(image_dir, names, tmp, conf["clahe_clip"])
+        create_database(database, features_dir, names, reader)
+        extract(database, features_dir, names, conf, reader)
+        match(database, mode, conf)
+        if known is None:
+            rec = map_robustly(database, image_dir, tmp, conf, len(names))
+        else:
+            models = tmp / "models"
+            models.mkdir()
+            rec = map_incremental(database, image_dir, models, conf, fixed_intrinsics=True)
+    enough = rec.num_reg_images() >= conf["principal_point_min_frames"]
+    if conf["refine_principal_point"] and enough and known is None:
+        refine_principal_point(rec, conf["num_threads"])
+    rec.write(output_dir)
+    return cameras_report(rec, names)

@@ -1,0 +1,1 @@
+"""Segmentation backends, one file each (a new backend is a new file)."""

@@ -1,0 +1,1 @@
+"""What a dive gives its scientist (paper section 5): the geolocated table, regions, maps."""
