@@ -21,8 +21,7 @@ import time
 from pathlib import Path
 
 from poseidon.core.io import write_json
-from poseidon.reconstruct import dense, sfm, undistort
-from poseidon.reconstruct import segment_cloud as cloud
+from poseidon.reconstruct import dense, segment_cloud, sfm, undistort
 from poseidon.reconstruct.preprocess import preprocess_images
 from poseidon.synth import generate_dive
 
@@ -37,23 +36,40 @@ def _run(stage: str, args: dict, queue) -> None:
     out = args["out"]
     und = out / "undistorted"
     if stage == "sfm":
-        sfm.main(args["conf"], args["images"], out / "sfm", out / "sfm.json")
+        sfm.run(
+            conf=args["conf"], images=args["images"], model=out / "sfm", report=out / "sfm.json"
+        )
     elif stage == "undistort":
         undistort.run(
-            out / "sfm", out / "sfm.json", args["images"], und / "images", und / "sparse",
-            out / "cameras.json", {"num_threads": args["conf"]["num_threads"]},
-        )  # fmt: skip
+            model=out / "sfm",
+            report=out / "sfm.json",
+            images=args["images"],
+            undistorted=und / "images",
+            sparse=und / "sparse",
+            cameras=out / "cameras.json",
+            conf={"num_threads": args["conf"]["num_threads"]},
+        )
     elif stage == "dense":
-        dense.main(
-            args["conf"], und / "sparse", und / "images", out / "cameras.json",
-            out / "dense.ply", out / "dense.json",
-        )  # fmt: skip
+        dense.run(
+            conf=args["conf"],
+            model=und / "sparse",
+            images=und / "images",
+            cameras=out / "cameras.json",
+            cloud=out / "dense.ply",
+            report=out / "dense.json",
+        )
     else:
-        cloud.main(
-            args["conf"], out / "dense.ply", out / "dense.json", out / "cameras.json",
-            args["masks"], out / "gt_masks", out / "cloud_object.ply", out / "cloud_floor.ply",
-            out / "cloud_segmentation.json",
-        )  # fmt: skip
+        segment_cloud.run(
+            conf=args["conf"],
+            cloud=out / "dense.ply",
+            dense=out / "dense.json",
+            cameras=out / "cameras.json",
+            masks=args["masks"],
+            masks_dir=out / "gt_masks",
+            object=out / "cloud_object.ply",
+            floor=out / "cloud_floor.ply",
+            report=out / "cloud_segmentation.json",
+        )
     wall = time.perf_counter() - start
     queue.put((wall, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0))
 

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from poseidon.core.io import read_json
-from poseidon.segment.segment import SegmentInputs, main
+from poseidon.segment.segment import SegmentInputs, segment_frames
 from poseidon.segment.sheet import masks_sheet
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -80,7 +80,7 @@ def random_weight_models(folder: Path) -> dict[str, str]:
 def time_backend(conf: dict, inputs: SegmentInputs, work: Path) -> float:
     """Wall seconds per frame of one segment run, QA picture included."""
     start = time.perf_counter()
-    report = main(conf, inputs, work / "masks", work / "masks.json")
+    report = segment_frames(conf, inputs, work / "masks", work / "masks.json")
     masks_sheet(inputs.images, read_json(report), work / "masks", work / "qa.png")
     return (time.perf_counter() - start) / len(inputs.images)
 

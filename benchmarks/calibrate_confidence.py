@@ -26,7 +26,8 @@ import numpy as np
 import yaml
 from scipy.optimize import nnls
 
-from poseidon.aggregate.burial import BURIAL_CONF, depth_interval, depth_sigma
+from poseidon.aggregate.burial import default_conf as BURIAL_CONF
+from poseidon.aggregate.burial import depth_interval, depth_sigma
 from poseidon.aggregate.confidence import CONFIDENCE_CONF, TERMS, terms
 from poseidon.core.io import read_json, write_json
 

@@ -73,7 +73,7 @@ def run_object(
     row["factor"] = factor
     if rerun or not (out / "sfm.json").exists():
         t = time.perf_counter()
-        sfm.main(conf, images, out / "sfm", out / "sfm.json")
+        sfm.run(conf=conf, images=images, model=out / "sfm", report=out / "sfm.json")
         write_json(out / "time.json", {"sfm_s": time.perf_counter() - t})
     timing = out / "time.json"
     row.update(read_json(timing) if timing.exists() else {"sfm_s": None})

@@ -39,12 +39,12 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from poseidon.core.io import read_json, write_json
+from poseidon.core.ply import read_ply
 from poseidon.geometry.align import align_cameras, alignment_rms, sim3_matrix
 from poseidon.geometry.render import Renderer
 from poseidon.geometry.transforms import apply, invert
 from poseidon.inputs.cad import load_registry
-from poseidon.reconstruct import dense, sfm, undistort
-from poseidon.reconstruct import segment_cloud as cloud
+from poseidon.reconstruct import dense, segment_cloud, sfm, undistort
 from poseidon.reconstruct.preprocess import preprocess_images
 from poseidon.reconstruct.sfm import colmap_camera
 from poseidon.synth import build_scene, generate_dive, plan_dive
@@ -124,7 +124,7 @@ def visible_object(scene, gt: dict, stems: list[str], step: int = 4) -> np.ndarr
                 color=False,
             )
             T_cam2floor = invert(np.array(f["T_floor2cam"]))
-            pts.append(cloud.depth_points(out.depth, K, T_cam2floor, out.masks[1])[::step])
+            pts.append(segment_cloud.depth_points(out.depth, K, T_cam2floor, out.masks[1])[::step])
     return np.concatenate(pts)
 
 
@@ -158,10 +158,10 @@ def refine_on_scene(points: np.ndarray, meshes, tols=(0.05, 0.03, 0.02)) -> np.n
 
 def cloud_figures(dense_pts, obj_pts, obj_mesh, floor_mesh, seen) -> dict:
     """Accuracy, coverage, precision and recall of the dense and object clouds (truth frame)."""
-    d_dense_obj = cloud.surface_distance(dense_pts, [obj_mesh])
-    d_dense_floor = cloud.surface_distance(dense_pts, [floor_mesh])
+    d_dense_obj = segment_cloud.surface_distance(dense_pts, [obj_mesh])
+    d_dense_floor = segment_cloud.surface_distance(dense_pts, [floor_mesh])
     near, _ = cKDTree(dense_pts).query(seen, workers=2)
-    d_obj = cloud.surface_distance(obj_pts, [obj_mesh])
+    d_obj = segment_cloud.surface_distance(obj_pts, [obj_mesh])
     on_object = (d_dense_obj < TOL_M) & (d_dense_obj < d_dense_floor)
     in_object_cloud = np.zeros(len(dense_pts), bool)
     if len(obj_pts):
@@ -186,8 +186,8 @@ def score(work: Path, obj_dir: Path, scene, n_images: int) -> dict:
     distance = float(np.linalg.norm(T_true[:, :3, 3] - obj_mesh.centroid, axis=1).mean())
     K = np.array(cams["frames"][stems[0]]["K"])
     T_cam = sim3_matrix(*align_cameras(T_est, T_true))
-    dense_pts = apply(T_cam, cloud.read_ply(work / "dense.ply").points)
-    obj_pts = apply(T_cam, cloud.read_ply(work / "cloud_object.ply").points)
+    dense_pts = apply(T_cam, read_ply(work / "dense.ply").points)
+    obj_pts = apply(T_cam, read_ply(work / "cloud_object.ply").points)
     seen = visible_object(scene, gt, stems[::2])
     floor = scene.floor.mesh
     cam_fit = cloud_figures(dense_pts, obj_pts, obj_mesh, floor, seen)
@@ -227,19 +227,33 @@ def reconstruct(work: Path, threads: int) -> dict:
     times = {}
     und = work / "undistorted"
     t = time.perf_counter()
-    sfm.main({"num_threads": threads}, work / "images", work / "sfm", work / "sfm.json")
+    sfm.run(
+        conf={"num_threads": threads},
+        images=work / "images",
+        model=work / "sfm",
+        report=work / "sfm.json",
+    )
     times["sfm_s"] = time.perf_counter() - t
     t = time.perf_counter()
     undistort.run(
-        work / "sfm", work / "sfm.json", work / "images", und / "images", und / "sparse",
-        work / "cameras.json", {"num_threads": threads},
-    )  # fmt: skip
+        model=work / "sfm",
+        report=work / "sfm.json",
+        images=work / "images",
+        undistorted=und / "images",
+        sparse=und / "sparse",
+        cameras=work / "cameras.json",
+        conf={"num_threads": threads},
+    )
     times["undistort_s"] = time.perf_counter() - t
     t = time.perf_counter()
-    dense.main(
-        {"num_threads": threads}, und / "sparse", und / "images", work / "cameras.json",
-        work / "dense.ply", work / "dense.json",
-    )  # fmt: skip
+    dense.run(
+        conf={"num_threads": threads},
+        model=und / "sparse",
+        images=und / "images",
+        cameras=work / "cameras.json",
+        cloud=work / "dense.ply",
+        report=work / "dense.json",
+    )
     times["dense_s"] = time.perf_counter() - t
     return times
 
@@ -279,11 +293,17 @@ def run_seed(seed: int, root: Path, args, registry) -> dict:
     times = reconstruct(work, args.threads)
     masks = true_masks(obj_dir, work / "cameras.json", work / "gt_masks")
     t = time.perf_counter()
-    cloud.main(
-        {"num_threads": args.threads}, work / "dense.ply", work / "dense.json",
-        work / "cameras.json", masks, work / "gt_masks", work / "cloud_object.ply",
-        work / "cloud_floor.ply", work / "cloud_segmentation.json",
-    )  # fmt: skip
+    segment_cloud.run(
+        conf={"num_threads": args.threads},
+        cloud=work / "dense.ply",
+        dense=work / "dense.json",
+        cameras=work / "cameras.json",
+        masks=masks,
+        masks_dir=work / "gt_masks",
+        object=work / "cloud_object.ply",
+        floor=work / "cloud_floor.ply",
+        report=work / "cloud_segmentation.json",
+    )
     times["segment_s"] = time.perf_counter() - t
     row = {"seed": seed, **score(work, obj_dir, scene, n_images), **times}
     if not args.keep:

@@ -30,7 +30,7 @@ from poseidon.geometry.render import Renderer
 from poseidon.geometry.transforms import invert, make_T
 from poseidon.inputs.cad import load_registry
 from poseidon.segment.dice import dice
-from poseidon.segment.segment import SegmentInputs, main
+from poseidon.segment.segment import SegmentInputs, segment_frames
 from poseidon.synth import build_scene, generate_dive, plan_dive
 
 
@@ -161,7 +161,9 @@ def evaluate_seed(seed: int, args, work: Path) -> list[dict]:
                 frames = rec / "undistorted" / "images"
             images = {p.stem: p for p in sorted(frames.iterdir())}
             inputs = SegmentInputs(images=images, cameras=cameras, dense=dense)
-            report = main({"backend": "geometric"}, inputs, rec / "masks", rec / "masks.json")
+            report = segment_frames(
+                {"backend": "geometric"}, inputs, rec / "masks", rec / "masks.json"
+            )
             row.update(score_object(obj_dir, rec / "masks", report, cameras))
         except (RuntimeError, ValueError) as exc:  # no reconstruction, or nothing found in it
             images = list((obj_dir / "frames").iterdir())

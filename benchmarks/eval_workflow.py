@@ -37,13 +37,15 @@ from eval_reconstruct import score as score_reconstruction  # noqa: E402
 from eval_reconstruct import seeds as parse_seeds  # noqa: E402
 from eval_segment import score_object as score_masks  # noqa: E402
 
-from poseidon.aggregate.burial import run_burial  # noqa: E402
-from poseidon.aggregate.refine_pose import cad_for, run_refine  # noqa: E402
+from poseidon.aggregate import burial, refine_pose  # noqa: E402
 from poseidon.core.io import read_json, write_json  # noqa: E402
-from poseidon.evaluate.evaluate import run_evaluate  # noqa: E402
+from poseidon.evaluate import evaluate  # noqa: E402
 from poseidon.geometry.align import align_cameras  # noqa: E402
 from poseidon.geometry.transforms import invert  # noqa: E402
-from poseidon.inputs.cad import load_registry  # noqa: E402
+from poseidon.inputs.cad import (
+    cad_for,  # noqa: E402
+    load_registry,  # noqa: E402
+)
 from poseidon.synth import build_scene, generate_dive, plan_dive  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
@@ -96,18 +98,33 @@ def without_icp(res: Path, dive_obj: Path, cad, conf: dict) -> dict:
     """refine_pose, burial and evaluate again with ICP off, into ``res/no_icp``."""
     out = res / "no_icp"
     out.mkdir(exist_ok=True)
-    run_refine(
-        res / "hypotheses.json", res / "scale.json", res / "scaled", cad, out / "pose.json",
-        {**conf["refine_pose"], "icp": False},
-    )  # fmt: skip
-    run_burial(
-        out / "pose.json", res / "scaled", res / "cameras.json", res / "scale.json", cad,
-        out / "burial.json", conf["burial"],
-    )  # fmt: skip
-    return run_evaluate(
-        dive_obj / "gt.json", out / "pose.json", out / "burial.json", res / "hypotheses.json",
-        res / "cameras.json", cad, out / "metrics.json", {"vsd": False},
-    )  # fmt: skip
+    refine_pose.run(
+        hypotheses=res / "hypotheses.json",
+        scale=res / "scale.json",
+        scaled=res / "scaled",
+        pose=out / "pose.json",
+        cad=cad,
+        conf={**conf["refine_pose"], "icp": False},
+    )
+    burial.run(
+        pose=out / "pose.json",
+        scale=res / "scale.json",
+        scaled=res / "scaled",
+        cameras=res / "cameras.json",
+        burial=out / "burial.json",
+        cad=cad,
+        conf=conf["burial"],
+    )
+    return evaluate.run(
+        gt=dive_obj / "gt.json",
+        pose=out / "pose.json",
+        burial=out / "burial.json",
+        hypotheses=res / "hypotheses.json",
+        cameras=res / "cameras.json",
+        metrics=out / "metrics.json",
+        cad=cad,
+        conf={"vsd": False},
+    )
 
 
 def scale_error(res: Path, dive_obj: Path) -> float | None:

@@ -8,14 +8,13 @@ import trimesh
 from scipy.spatial.transform import Rotation
 
 from poseidon.aggregate.burial import (
-    axis_tilt,
     burial_measures,
-    buried_volume_fraction,
     fit_plane,
     floor_frame,
     object_in_floor,
     orient_towards,
 )
+from poseidon.aggregate.measures import axis_tilt, buried_volume_fraction
 from poseidon.geometry.transforms import make_T
 
 

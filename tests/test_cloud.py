@@ -9,15 +9,15 @@ import numpy as np
 import pytest
 
 from poseidon.core.io import write_json
+from poseidon.core.ply import PointCloud
 from poseidon.geometry.render import Renderer
 from poseidon.geometry.transforms import invert, make_T
 from poseidon.inputs.cad import load_registry
 from poseidon.reconstruct.segment_cloud import (
-    PointCloud,
     View,
     depth_points,
-    main,
     read_ply,
+    run,
     segment_cloud,
     statistical_outliers,
     write_ply,
@@ -152,16 +152,15 @@ def test_main_writes_both_clouds_and_counts(tmp_path, true_scene):
     # A frame without detection is not evidence that the point is floor: it is skipped.
     cv2.imwrite(str(tmp_path / "masks" / f"{stems[0]}.png"), np.zeros((H, W), np.uint8))
     (tmp_path / "masks.json").write_text(json.dumps({"missing": [stems[0]]}))
-    out = main(
-        {},
-        tmp_path / "dense.ply",
-        tmp_path / "dense.json",
-        tmp_path / "cameras.json",
-        tmp_path / "masks.json",
-        tmp_path / "masks",
-        tmp_path / "cloud_object.ply",
-        tmp_path / "cloud_floor.ply",
-        tmp_path / "cloud_segmentation.json",
+    out = run(
+        cloud=tmp_path / "dense.ply",
+        dense=tmp_path / "dense.json",
+        cameras=tmp_path / "cameras.json",
+        masks=tmp_path / "masks.json",
+        masks_dir=tmp_path / "masks",
+        object=tmp_path / "cloud_object.ply",
+        floor=tmp_path / "cloud_floor.ply",
+        report=tmp_path / "cloud_segmentation.json",
     )
     report = json.loads(out.read_text())
     obj, floor = read_ply(tmp_path / "cloud_object.ply"), read_ply(tmp_path / "cloud_floor.ply")

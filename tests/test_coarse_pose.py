@@ -17,8 +17,9 @@ from poseidon.geometry.symmetry import closest_symmetric_rotation  # noqa: E402
 from poseidon.geometry.transforms import rotation_angle  # noqa: E402
 from poseidon.inputs.cad import load_registry  # noqa: E402
 from poseidon.pose import coarse_pose as cp  # noqa: E402
+from poseidon.pose import contour, crops, pnp  # noqa: E402
 from poseidon.pose import templates as tp  # noqa: E402
-from poseidon.pose.templates import AMBIENT, LIGHTS, rot_z  # noqa: E402
+from poseidon.pose.viewsphere import AMBIENT, LIGHTS, rot_z  # noqa: E402
 
 CONF = {
     "backend": "silhouette",
@@ -79,7 +80,7 @@ def test_known_pose_is_retrieved_and_recovered(barrel, tset, template_id, roll, 
     assert len(hyps) == 5
     # Retrieval: a template showing the object as the query's crop camera sees it (up to the
     # barrel's symmetries) is among the hypotheses.
-    crop = cp.query_crop(image, mask, K, CONF["crop_size"], 0.2)
+    crop = crops.query_crop(image, mask, K, CONF["crop_size"], 0.2)
     R_q = crop.R_cam2crop @ T[:3, :3]
     angles = [
         np.degrees(
@@ -113,7 +114,7 @@ def test_cyclic_matches_of_identical_patches_are_the_identity():
     rng = np.random.default_rng(0)
     desc = rng.normal(size=(50, 8))
     px = rng.uniform(0, 200, (50, 2))
-    qi, ti = cp.cyclic_matches(desc, px, desc[::-1], 20)
+    qi, ti = pnp.cyclic_matches(desc, px, desc[::-1], 20)
     assert len(qi) == 20
     np.testing.assert_array_equal(ti, 49 - qi)
 
@@ -146,7 +147,7 @@ def test_main_writes_hypotheses_and_lists_what_is_missing(barrel, tset, tmp_path
             }
     (obj / "cameras.json").write_text(json.dumps(cams))
     (obj / "masks.json").write_text(json.dumps({"frames": {}, "missing": []}))
-    out = cp.main({}, obj / "images", obj / "masks.json", obj / "cameras.json", tset)
+    out = cp.estimate_object({}, obj / "images", obj / "masks.json", obj / "cameras.json", tset)
     assert out["status"] == "ok" and out["backend"] == "silhouette" and out["units"] == "m"
     assert sorted(out["frames"]) == ["000001", "000002"] and out["missing"] == ["000003"]
     for hyps in out["frames"].values():
@@ -167,18 +168,18 @@ def test_main_writes_hypotheses_and_lists_what_is_missing(barrel, tset, tmp_path
             assert np.asarray(h["t"])[2] > 0
     # A failed upstream stage is passed on, not run.
     (obj / "cameras.json").write_text(json.dumps({**cams, "status": "sfm: no model"}))
-    out = cp.main({}, obj / "images", obj / "masks.json", obj / "cameras.json", tset)
+    out = cp.estimate_object({}, obj / "images", obj / "masks.json", obj / "cameras.json", tset)
     assert out["status"] == "sfm: no model" and out["frames"] == {}
 
 
 def test_outline_facing_the_floor_is_left_out():
     mask = np.zeros((120, 120), bool)
     mask[30:90, 20:100] = True
-    crop = cp.Crop(
+    crop = crops.Crop(
         np.zeros((120, 120, 3), np.uint8), mask, np.eye(3), np.eye(3), np.ones((120, 120), bool)
     )
-    every = cp.query_outline(crop, 1.0)
-    kept = cp.query_outline(crop, 1.0, floor_side_deg=60.0)
+    every = contour.query_outline(crop, 1.0)
+    kept = contour.query_outline(crop, 1.0, floor_side_deg=60.0)
     assert (every[:, 1] == 89).sum() > 70  # the bottom edge is there...
     bottom = (kept[:, 1] == 89) & (kept[:, 0] > 25) & (kept[:, 0] < 95)
     assert bottom.sum() == 0  # ...and faces down: left out

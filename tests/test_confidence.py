@@ -14,8 +14,8 @@ from poseidon.aggregate.evidence import (
     frame_bootstrap,
     hypothesis_depths,
     robust_std,
-    scale_spread,
 )
+from poseidon.aggregate.scale import scale_spread
 from poseidon.geometry.transforms import apply, make_T
 
 EVIDENCE = {

@@ -12,6 +12,7 @@ import pytest
 from scipy.spatial import cKDTree
 
 from poseidon.core.io import read_json
+from poseidon.core.ply import read_ply
 from poseidon.geometry.align import align_cameras, apply_sim3
 from poseidon.geometry.render import Renderer
 from poseidon.geometry.transforms import invert
@@ -20,7 +21,7 @@ from poseidon.reconstruct import dense, sfm, undistort
 from poseidon.reconstruct.mvs.base import SparseModel, SparseView
 from poseidon.reconstruct.mvs.cpu import CpuMvs, Rectified, merge_depths
 from poseidon.reconstruct.preprocess import preprocess_images
-from poseidon.reconstruct.segment_cloud import depth_points, load_views, read_ply, surface_distance
+from poseidon.reconstruct.segment_cloud import depth_points, load_views, surface_distance
 from poseidon.synth import build_scene, generate_dive, plan_dive
 
 SEED, N_FRAMES, W, H = 5, 24, 480, 270
@@ -164,7 +165,7 @@ def test_backend_choice():
             dense.pick_backend("patchmatch")
     with pytest.raises(ValueError, match="dense.backend"):
         dense.pick_backend("openmvs")
-    with pytest.raises(ValueError, match="unknown option"):
+    with pytest.raises(ValueError, match="unknown setting"):
         dense.load_backend({"backend": "cpu", "cpu": {"windw": 3}})
 
 
@@ -184,17 +185,31 @@ def reconstruction(tmp_path_factory):
     gt = read_json(obj / "gt.json")
     K = np.array(gt["K"])
     camera = {"model": "PINHOLE", "params": [K[0, 0], K[1, 1], K[0, 2], K[1, 2]]}
-    sfm.main({"num_threads": 2}, root / "images", root / "sfm", root / "sfm.json", camera)
+    sfm.run(
+        conf={"num_threads": 2},
+        images=root / "images",
+        model=root / "sfm",
+        report=root / "sfm.json",
+        camera=camera,
+    )
     und = root / "undistorted"
     undistort.run(
-        root / "sfm", root / "sfm.json", root / "images", und / "images", und / "sparse",
-        root / "cameras.json",
-    )  # fmt: skip
+        model=root / "sfm",
+        report=root / "sfm.json",
+        images=root / "images",
+        undistorted=und / "images",
+        sparse=und / "sparse",
+        cameras=root / "cameras.json",
+    )
     conf = {"backend": "auto", "num_threads": 2}
-    dense.main(
-        conf, und / "sparse", und / "images", root / "cameras.json", root / "dense.ply",
-        root / "dense.json",
-    )  # fmt: skip
+    dense.run(
+        conf=conf,
+        model=und / "sparse",
+        images=und / "images",
+        cameras=root / "cameras.json",
+        cloud=root / "dense.ply",
+        report=root / "dense.json",
+    )
     return root, gt
 
 

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import trimesh
 
+from poseidon.aggregate import measures
 from poseidon.evaluate import bop as ev
 from poseidon.geometry.symmetry import symmetry_transforms
 from poseidon.geometry.transforms import apply, invert, make_T
@@ -348,30 +349,30 @@ UNIT_CUBE = np.array([[x, y, z] for x in (-0.5, 0.5) for y in (-0.5, 0.5) for z 
 
 def test_burial_of_upright_cube():
     T = make_T(np.eye(3), [3.0, -1.0, 0.2])
-    assert ev.burial_depth(UNIT_CUBE, T) == pytest.approx(0.3, abs=1e-15)
-    assert ev.oriented_height(UNIT_CUBE, T) == pytest.approx(1.0, abs=1e-15)
-    assert ev.burial_ratio(UNIT_CUBE, T) == pytest.approx(0.3, abs=1e-15)
+    assert measures.burial_depth(UNIT_CUBE, T) == pytest.approx(0.3, abs=1e-15)
+    assert measures.oriented_height(UNIT_CUBE, T) == pytest.approx(1.0, abs=1e-15)
+    assert measures.burial_ratio(UNIT_CUBE, T) == pytest.approx(0.3, abs=1e-15)
     lifted = make_T(np.eye(3), [0.0, 0.0, 0.75])
-    assert ev.burial_depth(UNIT_CUBE, lifted) == 0.0
-    assert ev.burial_ratio(UNIT_CUBE, lifted) == 0.0
+    assert measures.burial_depth(UNIT_CUBE, lifted) == 0.0
+    assert measures.burial_ratio(UNIT_CUBE, lifted) == 0.0
     sunk = make_T(np.eye(3), [0.0, 0.0, -2.0])
-    assert ev.burial_depth(UNIT_CUBE, sunk) == pytest.approx(2.5)
-    assert ev.burial_ratio(UNIT_CUBE, sunk) == pytest.approx(2.5)
+    assert measures.burial_depth(UNIT_CUBE, sunk) == pytest.approx(2.5)
+    assert measures.burial_ratio(UNIT_CUBE, sunk) == pytest.approx(2.5)
 
 
 def test_burial_of_tilted_cube():
     # 45 deg about x: the lowest edge is sqrt(2)/2 below the centre, height sqrt(2).
     T = make_T(rot([1, 0, 0], np.pi / 4), [0.0, 0.0, 0.2])
     depth = np.sqrt(2) / 2 - 0.2
-    assert ev.burial_depth(UNIT_CUBE, T) == pytest.approx(depth, abs=1e-14)
-    assert ev.oriented_height(UNIT_CUBE, T) == pytest.approx(np.sqrt(2), abs=1e-14)
-    assert ev.burial_ratio(UNIT_CUBE, T) == pytest.approx(depth / np.sqrt(2), abs=1e-14)
+    assert measures.burial_depth(UNIT_CUBE, T) == pytest.approx(depth, abs=1e-14)
+    assert measures.oriented_height(UNIT_CUBE, T) == pytest.approx(np.sqrt(2), abs=1e-14)
+    assert measures.burial_ratio(UNIT_CUBE, T) == pytest.approx(depth / np.sqrt(2), abs=1e-14)
     # Corner down (rotation taking the body diagonal to z): height = diagonal sqrt(3).
     d = np.array([1.0, 1.0, 1.0]) / np.sqrt(3)
     R = rot(np.cross(d, [0, 0, 1]), np.arccos(d[2]))
     T = make_T(R, [0.0, 0.0, 0.5])
-    assert ev.oriented_height(UNIT_CUBE, T) == pytest.approx(np.sqrt(3), abs=1e-14)
-    assert ev.burial_depth(UNIT_CUBE, T) == pytest.approx(np.sqrt(3) / 2 - 0.5, abs=1e-14)
+    assert measures.oriented_height(UNIT_CUBE, T) == pytest.approx(np.sqrt(3), abs=1e-14)
+    assert measures.burial_depth(UNIT_CUBE, T) == pytest.approx(np.sqrt(3) / 2 - 0.5, abs=1e-14)
 
 
 def test_burial_errors():

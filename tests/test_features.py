@@ -94,7 +94,7 @@ def test_dinov2_without_weights_names_the_model_and_the_fetch_command(tmp_path):
 def test_loader_names_the_backends_and_refuses_unknown_options():
     with pytest.raises(ValueError, match="dinov2, silhouette"):
         load_extractor("sift")
-    with pytest.raises(ValueError, match="unknown option"):
+    with pytest.raises(ValueError, match="unknown setting"):
         load_extractor("silhouette", {"n_rayz": 8})
     assert set(BACKENDS) == {"dinov2", "silhouette"}
 

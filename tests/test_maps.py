@@ -9,15 +9,9 @@ import numpy as np
 import pandas as pd
 
 from poseidon.survey.dive_table import COLUMNS, dive_regions, read_table
-from poseidon.survey.maps import (
-    burial_map_html,
-    burial_map_png,
-    depth_limits,
-    map_extent,
-    nice_length,
-    popup_html,
-    run_maps,
-)
+from poseidon.survey.html_map import burial_map_html, popup_html
+from poseidon.survey.maps import run as run_maps
+from poseidon.survey.png_map import burial_map_png, depth_limits, map_extent, nice_length
 from poseidon.survey.regions import haversine_m
 from test_regions import offsets
 
@@ -116,11 +110,11 @@ def test_maps_from_written_tables(tmp_path):
     dive_regions(t, REPORT).to_csv(tmp_path / "regions.csv", index=False)
     assert read_table(tmp_path / "burial.csv")["region"].tolist()[-1] == ""
     png, html = run_maps(
-        tmp_path / "burial.csv",
-        tmp_path / "regions.csv",
-        {},
-        tmp_path / "m.png",
-        tmp_path / "m.html",
+        table=tmp_path / "burial.csv",
+        regions=tmp_path / "regions.csv",
+        png=tmp_path / "m.png",
+        html=tmp_path / "m.html",
+        objects=list(t["object_id"]),
     )
     assert png.stat().st_size > 10_000 and html.stat().st_size > 5_000
 

@@ -9,15 +9,15 @@ import trimesh
 
 from poseidon.core.io import read_json, write_json
 from poseidon.geometry.transforms import make_T
-from poseidon.qa.qa import (
+from poseidon.qa.drawing import (
     Wireframe,
     crop_around,
     floor_grid,
     project,
-    run_qa,
     split_at_floor,
     view_transform,
 )
+from poseidon.qa.qa import run as run_qa
 from test_survey import look_at, object_results
 
 K = np.array([[200.0, 0, 159.5], [0, 200.0, 119.5], [0, 0, 1]])
@@ -81,18 +81,18 @@ def test_split_at_the_floor_keeps_the_volume():
 def pictures(tmp_path_factory):
     root = tmp_path_factory.mktemp("qa")
     paths = object_results(root / "barrel_01", depth=0.3, n_frames=5, size=(160, 120))
-    keys = ("images", "masks", "hypotheses", "scale", "scaled", "pose", "burial", "gt")
-    return root, paths, {k: paths[k] for k in keys}
+    keys = ("images", "masks", "hypotheses", "scale", "scaled", "pose", "burial")
+    return root, paths, {**{k: paths[k] for k in keys}, "gt": [paths["gt"]]}
 
 
 def test_qa_pictures_of_an_object(pictures):
     root, paths, files = pictures
     frames, burial = run_qa(
-        files,
-        paths["cad"],
-        root / "qa/frames.png",
-        root / "qa/burial.png",
-        {"n_frames": 3, "tile_width": 240},
+        **files,
+        frames_picture=root / "qa/frames.png",
+        burial_picture=root / "qa/burial.png",
+        cad=paths["cad"],
+        conf={"n_frames": 3, "tile_width": 240},
         name="d1/barrel_01",
     )
     sheet, side = cv2.imread(str(frames)), cv2.imread(str(burial))
@@ -120,13 +120,13 @@ def test_failed_object_still_gets_its_pictures(pictures, tmp_path):
         **files,
         "burial": tmp_path / "burial.json",
         "pose": tmp_path / "pose.json",
-        "gt": None,
+        "gt": [],
     }
     frames, burial = run_qa(
-        files,
-        paths["cad"],
-        tmp_path / "f.png",
-        tmp_path / "b.png",
-        {"n_frames": 2, "tile_width": 160},
+        **files,
+        frames_picture=tmp_path / "f.png",
+        burial_picture=tmp_path / "b.png",
+        cad=paths["cad"],
+        conf={"n_frames": 2, "tile_width": 160},
     )
     assert cv2.imread(str(frames)) is not None and cv2.imread(str(burial)) is not None

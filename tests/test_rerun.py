@@ -25,7 +25,6 @@ from test_survey import object_results
 
 SNAKEMAKE = str(Path(sys.executable).with_name("snakemake"))
 RULES = REPO / "workflow" / "rules"
-UPSTREAM_RULE_FILES = ("reconstruct.smk", "segment.smk", "pose.smk", "aggregate.smk", "survey.smk")
 BURIAL_AND_AFTER = {"burial", "evaluate", "qa", "dive_table", "maps", "results_table", "summary"}
 BEFORE_BURIAL = {
     "scale",
@@ -58,15 +57,6 @@ rule all:
     input:
         get_all_targets(),
 """
-
-
-def full_dag_included() -> bool:
-    """Whether the repository's Snakefile includes every rule file up to the survey rules."""
-    snakefile = (REPO / "Snakefile").read_text()
-    return all(
-        (RULES / name).is_file() and f"workflow/rules/{name}" in snakefile
-        for name in UPSTREAM_RULE_FILES
-    )
 
 
 def write_config(path: Path, dive: Path, results: Path, **overrides) -> Path:
@@ -250,11 +240,6 @@ def touch_everything(config: Path, snakefile: Path | None = None) -> None:
     raise AssertionError("jobs still scheduled after touching their outputs five times")
 
 
-@pytest.mark.skipif(
-    not full_dag_included(),
-    reason="needs the full DAG: workflow/rules/{reconstruct,segment,pose,aggregate,survey}.smk "
-    "included in the Snakefile",
-)
 def test_plane_threshold_reruns_only_burial_and_after_in_the_workflow(tmp_path):
     from conftest import write_dive
 

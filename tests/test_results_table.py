@@ -15,10 +15,10 @@ from poseidon.evaluate.results_table import (
     histograms,
     metrics_table,
     pearson,
-    run_results_table,
-    table2,
     table2_markdown,
+    table_2,
 )
+from poseidon.evaluate.results_table import run as run_results_table
 
 
 def metrics_doc(n, mono, best, multi, est=None, gt=0.3, height=1.0, status="ok") -> dict:
@@ -64,7 +64,7 @@ def test_metrics_table_has_a_row_per_labelled_object():
 
 
 def test_table2_pools_instances_and_averages_burial_errors():
-    t2 = table2(
+    t2 = table_2(
         metrics_table(METRICS), pd.Series(["segment: provided; pose: foundpose; sfm: colmap"])
     )
     assert list(t2.columns) == TABLE2_COLUMNS
@@ -92,9 +92,10 @@ def test_pearson():
     x = np.array([0.1, 0.2, 0.3, 0.4])
     assert pearson(x, 2 * x + 1) == pytest.approx(1.0)
     assert pearson(x, -x) == pytest.approx(-1.0)
-    assert pearson(x, [0.3, 0.1, 0.4, 0.2]) == pytest.approx(
-        np.corrcoef(x, [0.3, 0.1, 0.4, 0.2])[0, 1]
-    )
+    # deviations (-3, -1, 1, 3) and (1, -3, 3, -1) x 0.05: their products sum to 0
+    assert pearson(x, [0.3, 0.1, 0.4, 0.2]) == pytest.approx(0.0, abs=1e-12)
+    # (-3, -1, 1, 3) . (-1, -3, 1, 3) = 16, over |.| |.| = 20
+    assert pearson(x, [0.2, 0.1, 0.3, 0.4]) == pytest.approx(0.8)
     assert np.isnan(pearson([0.1, 0.2], [0.2, 0.3])) and np.isnan(pearson(x, np.ones(4)))
     assert pearson([0.1, 0.2, np.nan, 0.4], [0.1, 0.2, 0.5, 0.3]) == pytest.approx(
         pearson([0.1, 0.2, 0.4], [0.1, 0.2, 0.3])
@@ -128,7 +129,10 @@ def test_run_results_table_writes_every_output(tmp_path):
         "hist2d": "h2.png",
     }
     outputs = {k: tmp_path / v for k, v in names.items()}
-    t2 = run_results_table(paths, tmp_path / "burial.csv", outputs, "Dive d1")
+    t2 = run_results_table(
+        object_metrics=list(paths.values()), table=tmp_path / "burial.csv", **outputs,
+        labelled={oid: "gt.json" for oid in paths}, title="Dive d1",
+    )  # fmt: skip
     assert pd.read_csv(outputs["metrics"])["object_id"].tolist() == ["o1", "o2", "o3"]
     back = pd.read_csv(outputs["table2"])
     assert back["ar_mssd"].tolist() == pytest.approx(t2["ar_mssd"].tolist())
@@ -142,7 +146,7 @@ def test_table2_has_a_row_without_the_flagged_objects():
         "o4": metrics_doc(10, (0.1, 0.1, 0.1), (0.2, 0.2, 0.2), (0.1, 0.2, 0.3), est=0.9, gt=0.4),
     }
     t = metrics_table(metrics).assign(low_confidence=[False, False, True, True])
-    t2 = table2(t)
+    t2 = table_2(t)
     assert t2["objects"].tolist() == ["all", "all", "not flagged"]
     everything, trusted = t2.iloc[1], t2.iloc[2]
     assert everything.mean_burial_depth_error_m == pytest.approx((0.10 + 0.04 + 0.5) / 3)
@@ -167,7 +171,10 @@ def test_run_results_table_takes_the_flags_from_the_dive_table(tmp_path):
     names = ("metrics", "table2", "table2_md", "hist", "hist2d")
     outputs = {k: tmp_path / f"{k}.out" for k in names}
     outputs.update(hist=tmp_path / "h.png", hist2d=tmp_path / "h2.png")
-    t2 = run_results_table(paths, tmp_path / "burial.csv", outputs)
+    t2 = run_results_table(
+        object_metrics=list(paths.values()), table=tmp_path / "burial.csv", **outputs,
+        labelled={oid: "gt.json" for oid in paths},
+    )  # fmt: skip
     assert pd.read_csv(outputs["metrics"])["low_confidence"].tolist() == [True, False, True]
     assert t2.iloc[2].n_objects == 1
     assert t2.iloc[2].mean_burial_depth_error_m == pytest.approx(0.04)

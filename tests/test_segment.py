@@ -25,11 +25,11 @@ from poseidon.segment.backends.grounded_sam import GroundedSam, top_box  # noqa:
 from poseidon.segment.dice import dice  # noqa: E402
 from poseidon.segment.hull import box_of, convex_hull, points_hull_mask  # noqa: E402
 from poseidon.segment.segment import (  # noqa: E402
+    BACKENDS,  # noqa: E402
     SegmentInputs,
-    backends,
     load_segmenter,
-    main,
     object_conf,
+    segment_frames,
 )
 from poseidon.segment.sheet import masks_sheet  # noqa: E402
 from test_models import build_tiny_models  # noqa: E402
@@ -89,8 +89,8 @@ def test_top_box_is_the_highest_score():
 
 
 def test_backends_are_found_by_name_and_settings_checked():
-    assert set(backends()) == {"grounded_sam", "provided", "geometric"}
-    with pytest.raises(ValueError, match=r"unknown segment backend 'sam3' \(known: geometric"):
+    assert set(BACKENDS.names()) == {"grounded_sam", "provided", "geometric"}
+    with pytest.raises(ValueError, match=r"unknown backend 'sam3' \(known: grounded_sam"):
         load_segmenter("sam3")
     with pytest.raises(ValueError, match="unknown setting.*box_treshold"):
         load_segmenter("grounded_sam", {"box_treshold": 0.3})
@@ -135,7 +135,7 @@ def test_grounded_sam_real_path_on_tiny_models(tiny_models, tmp_path):
     images = frames(tmp_path / "images")
     inputs = SegmentInputs(images=images, prompt="Seabed underwater junk")
     conf = tiny_conf(tiny_models, box_threshold=0.0, text_threshold=0.0)
-    report = read_json(main(conf, inputs, tmp_path / "masks", tmp_path / "masks.json"))
+    report = read_json(segment_frames(conf, inputs, tmp_path / "masks", tmp_path / "masks.json"))
     assert report["backend"] == "grounded_sam" and report["n_frames"] == 3
     segmenter = load_segmenter("grounded_sam", conf["grounded_sam"])
     rgb = [cv2.imread(str(p))[..., ::-1] for p in images.values()]
@@ -182,7 +182,9 @@ def test_grounded_sam_keeps_the_top_box_and_lists_frames_without_one(
     monkeypatch.setattr(GroundedSam, "detect", fake_detect)
     monkeypatch.setattr(GroundedSam, "masks_in_boxes", record_sam)
     conf = tiny_conf(tiny_models, prompt="a rusty drum", batch_size=8)
-    report = read_json(main(conf, SegmentInputs(images), tmp_path / "m", tmp_path / "m.json"))
+    report = read_json(
+        segment_frames(conf, SegmentInputs(images), tmp_path / "m", tmp_path / "m.json")
+    )
     assert seen_boxes == [[40.0, 20.0, 90.0, 70.0], [10.0, 10.0, 60.0, 50.0]]
     assert report["frames"]["000001"]["score"] == pytest.approx(0.9)
     assert "000002" in report["missing"] and not (tmp_path / "m" / "000002.png").exists()
@@ -193,7 +195,9 @@ def test_grounded_sam_keeps_the_top_box_and_lists_frames_without_one(
 def test_grounded_sam_offline_without_weights_stops_with_the_fetch_command(tmp_path, no_hub_cache):
     conf = {"backend": "grounded_sam", "grounded_sam": {"models_dir": str(tmp_path / "none")}}
     with pytest.raises(MissingModelError) as err:
-        main(conf, SegmentInputs(frames(tmp_path / "i", 1)), tmp_path / "m", tmp_path / "m.json")
+        segment_frames(
+            conf, SegmentInputs(frames(tmp_path / "i", 1)), tmp_path / "m", tmp_path / "m.json"
+        )
     message = str(err.value)
     assert "IDEA-Research/grounding-dino-tiny" in message and "poseidon fetch-models" in message
     assert not (tmp_path / "m.json").exists()
@@ -209,14 +213,18 @@ def test_provided_masks_are_cropped_checked_and_missing_listed(tmp_path):
     cv2.imwrite(str(raw / "000001.png"), full)
     cv2.imwrite(str(raw / "000002.png"), np.zeros((30, 40), np.uint8))
     inputs = SegmentInputs(images, masks={p.stem: p for p in raw.iterdir()}, crop=[10, 5, 40, 25])
-    report = read_json(main({"backend": "provided"}, inputs, tmp_path / "m", tmp_path / "m.json"))
+    report = read_json(
+        segment_frames({"backend": "provided"}, inputs, tmp_path / "m", tmp_path / "m.json")
+    )
     row = report["frames"]["000001"]
     assert row["box"] == [4.0, 7.0, 20.0, 15.0] and row["area"] == 8 * 16 and row["score"] == 1
     assert report["missing"] == ["000002", "000003"]
     assert "empty" in report["frames"]["000002"]["reason"]
     cv2.imwrite(str(raw / "000001.png"), np.zeros((11, 11), np.uint8))
     # A broken mask fails this object only: masks.json says which file and why.
-    bad = read_json(main({"backend": "provided"}, inputs, tmp_path / "m2", tmp_path / "m2.json"))
+    bad = read_json(
+        segment_frames({"backend": "provided"}, inputs, tmp_path / "m2", tmp_path / "m2.json")
+    )
     assert bad["status"].startswith("segment: ") and "000001.png: mask is 11x11" in bad["status"]
     assert bad["missing"] == ["000001", "000002", "000003"] and bad["n_masks"] == 0
 
@@ -288,7 +296,9 @@ def test_floor_plane_is_the_one_with_nothing_below_it():
 def test_geometric_finds_the_object_at_any_scale_and_orientation(tmp_path, scale):
     S = make_T(Rotation.from_rotvec([0.4, -2.0, 1.1]).as_matrix() * scale, [3.0, -7.0, 1.0])
     inputs, truth = tiny_scene(tmp_path, S)
-    report = read_json(main({"backend": "geometric"}, inputs, tmp_path / "m", tmp_path / "m.json"))
+    report = read_json(
+        segment_frames({"backend": "geometric"}, inputs, tmp_path / "m", tmp_path / "m.json")
+    )
     assert report["missing"] == ["000009"]  # the extra frame has no camera
     assert "no camera" in report["frames"]["000009"]["reason"]
     scores = [dice(read_mask(tmp_path / "m" / f"{s}.png"), truth[s]) for s in truth]

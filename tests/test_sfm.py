@@ -11,12 +11,11 @@ import pycolmap
 import pytest
 
 from poseidon.core.io import read_json
+from poseidon.core.ply import read_ply
 from poseidon.geometry.align import align_cameras, alignment_rms, sim3_matrix, umeyama
 from poseidon.geometry.transforms import invert, make_T, rotation_angle
-from poseidon.reconstruct import dense, sfm, undistort
-from poseidon.reconstruct import segment_cloud as cloud
+from poseidon.reconstruct import dense, segment_cloud, sfm, undistort
 from poseidon.reconstruct.preprocess import preprocess_images
-from poseidon.reconstruct.segment_cloud import read_ply
 from poseidon.segment import segment
 from poseidon.synth import generate_dive
 
@@ -64,7 +63,7 @@ def estimated(clip, tmp_path_factory):
     images, _ = clip
     out = tmp_path_factory.mktemp("estimated")
     conf = {"refine_principal_point": False, "num_threads": 2}
-    sfm.main(conf, images, out / "sfm", out / "cameras.json")
+    sfm.run(conf=conf, images=images, model=out / "sfm", report=out / "cameras.json")
     return out
 
 
@@ -111,8 +110,13 @@ def test_known_camera_is_kept_and_a_bad_frame_is_listed_as_failed(clip, tmp_path
     crop = [10, 20, 10 + W, 20 + H]
     params = [K[0, 0], K[1, 1], K[0, 2] + 10, K[1, 2] + 20, 0.0, 0.0, 0.0, 0.0]
     camera = {"model": "OPENCV", "params": params}
-    out = sfm.main(
-        {"num_threads": 2}, local, tmp_path / "sfm", tmp_path / "cameras.json", camera, crop
+    out = sfm.run(
+        conf={"num_threads": 2},
+        images=local,
+        model=tmp_path / "sfm",
+        report=tmp_path / "cameras.json",
+        camera=camera,
+        crop=crop,
     )
     cameras = read_json(tmp_path / "cameras.json")
     assert "000099" in cameras["failed"]
@@ -121,7 +125,7 @@ def test_known_camera_is_kept_and_a_bad_frame_is_listed_as_failed(clip, tmp_path
     assert cameras["camera"]["model"] == "OPENCV"
     np.testing.assert_allclose(cameras["camera"]["params"][4:], 0.0)
     assert s["rms"] < 0.01, s
-    assert out == tmp_path / "sfm"
+    assert out == tmp_path / "cameras.json"
 
 
 def test_matching_mode_and_camera_checks():
@@ -153,24 +157,34 @@ def test_clip_without_overlap_fails_the_object_and_later_stages_pass_it_on(tmp_p
     rng = np.random.default_rng(1)
     for k in range(3):
         cv2.imwrite(str(images / f"{k:06d}.png"), rng.integers(0, 256, (120, 160, 3), np.uint8))
-    sfm.main({"num_threads": 1}, images, tmp_path / "sfm", tmp_path / "sfm.json")
+    sfm.run(
+        conf={"num_threads": 1}, images=images, model=tmp_path / "sfm", report=tmp_path / "sfm.json"
+    )
     report = read_json(tmp_path / "sfm.json")
     assert report["status"].startswith("sfm: ") and "registered no image pair" in report["status"]
     assert report["frames"] == {} and report["failed"] == ["000000", "000001", "000002"]
     und = tmp_path / "undistorted"
     undistort.run(
-        tmp_path / "sfm", tmp_path / "sfm.json", images, und / "images", und / "sparse",
-        tmp_path / "cameras.json",
-    )  # fmt: skip
+        model=tmp_path / "sfm",
+        report=tmp_path / "sfm.json",
+        images=images,
+        undistorted=und / "images",
+        sparse=und / "sparse",
+        cameras=tmp_path / "cameras.json",
+    )
     cams = read_json(tmp_path / "cameras.json")
     assert cams["status"] == report["status"] and cams["frames"] == {}
     assert sorted(p.name for p in (und / "images").iterdir()) == sorted(
         p.name for p in images.iterdir()
     )  # kept as they are, for the QA pictures
-    dense_json = dense.main(
-        {"backend": "cpu"}, und / "sparse", und / "images", tmp_path / "cameras.json",
-        tmp_path / "dense.ply", tmp_path / "dense.json",
-    )  # fmt: skip
+    dense_json = dense.run(
+        conf={"backend": "cpu"},
+        model=und / "sparse",
+        images=und / "images",
+        cameras=tmp_path / "cameras.json",
+        cloud=tmp_path / "dense.ply",
+        report=tmp_path / "dense.json",
+    )
     assert read_json(dense_json)["status"] == cams["status"]
     assert len(read_ply(tmp_path / "dense.ply")) == 0
     masks_json = segment.main(
@@ -186,10 +200,17 @@ def test_clip_without_overlap_fails_the_object_and_later_stages_pass_it_on(tmp_p
     )
     masks = read_json(masks_json)
     assert masks["status"] == cams["status"] and masks["n_masks"] == 0
-    split = cloud.main(
-        {}, tmp_path / "dense.ply", dense_json, tmp_path / "cameras.json", masks_json,
-        tmp_path / "masks", tmp_path / "obj.ply", tmp_path / "floor.ply", tmp_path / "seg.json",
-    )  # fmt: skip
+    split = segment_cloud.run(
+        conf={},
+        cloud=tmp_path / "dense.ply",
+        dense=dense_json,
+        cameras=tmp_path / "cameras.json",
+        masks=masks_json,
+        masks_dir=tmp_path / "masks",
+        object=tmp_path / "obj.ply",
+        floor=tmp_path / "floor.ply",
+        report=tmp_path / "seg.json",
+    )
     assert read_json(split)["status"] == cams["status"]
 
 

@@ -19,21 +19,18 @@ import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from poseidon.aggregate.burial import run_burial
-from poseidon.aggregate.refine_pose import run_refine, run_scale
-from poseidon.aggregate.uncertainty import frame_subsets, run_uncertainty
-from poseidon.core.io import write_json
+from poseidon.aggregate import burial, refine_pose, scale, uncertainty
+from poseidon.aggregate.uncertainty import frame_subsets
+from poseidon.core.io import read_json, write_json
 from poseidon.geometry.render import Renderer
 from poseidon.geometry.transforms import apply, invert, make_T
 from poseidon.inputs.cad import load_registry
-from poseidon.survey.dive_table import (
-    COLUMNS,
-    dive_table,
-    read_table,
-    run_dive_table,
-    run_summary,
-    to_geodataframe,
-)
+from poseidon.survey.dive_table import COLUMNS, dive_table, read_table, to_geodataframe
+from poseidon.survey.dive_table import run as run_dive_table
+from poseidon.survey.summary import run as run_summary
+
+BY_OBJECT = ("burial", "masks", "hypotheses", "cameras")
+"""The stage files dive_table reads of each object, as lists in the objects' order."""
 
 REFINE = {"icp_samples": 500, "icp_rounds": 2}
 LAT0, LON0 = 33.6140, -118.4250
@@ -64,6 +61,36 @@ def _cloud(path: Path, points: np.ndarray) -> None:
     pc = o3d.geometry.PointCloud()
     pc.points = o3d.utility.Vector3dVector(points)
     o3d.io.write_point_cloud(str(path), pc)
+
+
+def aggregate(p: dict, segmentation: Path | None = None) -> dict:
+    """scale, refine_pose and burial of the stage files ``p`` (see :func:`object_results`);
+    burial.json's content."""
+    scale.run(
+        hypotheses=p["hypotheses"],
+        cameras=p["cameras"],
+        cloud_object=p["clouds"]["cloud_object"],
+        cloud_floor=p["clouds"]["cloud_floor"],
+        scale=p["scale"],
+        scaled=p["scaled"],
+        segmentation=segmentation,
+    )
+    refine_pose.run(
+        hypotheses=p["hypotheses"],
+        scale=p["scale"],
+        scaled=p["scaled"],
+        pose=p["pose"],
+        cad=p["cad"],
+        conf=REFINE,
+    )
+    return burial.run(
+        pose=p["pose"],
+        scale=p["scale"],
+        scaled=p["scaled"],
+        cameras=p["cameras"],
+        burial=p["burial"],
+        cad=p["cad"],
+    )
 
 
 def object_results(
@@ -153,12 +180,8 @@ def object_results(
         "cloud_object": folder / "cloud_object.ply",
         "cloud_floor": folder / "cloud_floor.ply",
     }
-    run_scale(paths["hypotheses"], paths["cameras"], clouds, paths["scale"], folder / "scaled")
-    run_refine(paths["hypotheses"], paths["scale"], folder / "scaled", cad, paths["pose"], REFINE)
-    run_burial(
-        paths["pose"], folder / "scaled", paths["cameras"], paths["scale"], cad, paths["burial"]
-    )
     paths.update(images=images, scaled=folder / "scaled", clouds=clouds, cad=cad)
+    aggregate(paths)
     if label:
         gt = {
             "units": "m",
@@ -309,9 +332,7 @@ def test_an_object_with_inconsistent_hypotheses_and_a_floor_laden_cloud_is_flagg
     floor = np.asarray(o3d.io.read_point_cloud(str(p["clouds"]["cloud_floor"])).points)
     near = floor[np.linalg.norm(floor[:, :2], axis=1) < 1.5 / 0.4][:3000]
     _cloud(p["clouds"]["cloud_object"], np.vstack([np.asarray(obj.points), near]))
-    run_scale(p["hypotheses"], p["cameras"], p["clouds"], p["scale"], p["scaled"])
-    run_refine(p["hypotheses"], p["scale"], p["scaled"], p["cad"], p["pose"], REFINE)
-    b = run_burial(p["pose"], p["scaled"], p["cameras"], p["scale"], p["cad"], p["burial"])
+    b = aggregate(p)
     e = b["evidence"]
     assert e["scale_inlier_fraction"] < 0.3 and e["cloud_fit_fraction"] < 0.7
     assert b["low_confidence"] and b["confidence"] < 0.5
@@ -326,12 +347,8 @@ def test_a_dense_failure_reaches_the_row_through_the_cloud_report(tmp_path):
     seg = write_json(
         tmp_path / "cloud_segmentation.json", {"stage": "segment_cloud", "status": why}
     )
-    result = run_scale(
-        p["hypotheses"], p["cameras"], p["clouds"], p["scale"], p["scaled"], None, seg
-    )
-    assert result["status"] == why and result["s"] is None
-    run_refine(p["hypotheses"], p["scale"], p["scaled"], p["cad"], p["pose"], REFINE)
-    b = run_burial(p["pose"], p["scaled"], p["cameras"], p["scale"], p["cad"], p["burial"])
+    b = aggregate(p, seg)
+    assert read_json(p["scale"])["status"] == why and read_json(p["scale"])["s"] is None
     assert b["status"] == why and b["low_confidence"]
 
 
@@ -358,9 +375,13 @@ def test_geopackage_reads_back_as_wgs84_points(dive, tmp_path):
         k: tmp_path / n
         for k, n in (("csv", "burial.csv"), ("gpkg", "burial.gpkg"), ("reg", "regions.csv"))
     }
+    objects = list(dive["files"])
+    lists = {k: [dive["files"][o].get(k) for o in objects] for k in BY_OBJECT}
+    labelled = {o: f["gt"] for o, f in dive["files"].items() if "gt" in f}
     table = run_dive_table(
-        dive["root"] / "input_report.json", dive["files"], out["csv"], out["gpkg"], out["reg"]
-    )
+        report=dive["root"] / "input_report.json", **lists, table=out["csv"], gpkg=out["gpkg"],
+        regions=out["reg"], objects=objects, labelled=labelled,
+    )  # fmt: skip
     gdf = gpd.read_file(out["gpkg"])
     assert gdf.crs.to_epsg() == 4326
     assert set(COLUMNS) <= set(gdf.columns)
@@ -392,9 +413,9 @@ def test_summary_joins_dives(dive, tmp_path):
     t2 = t1.assign(dive="d2").iloc[:2]
     t1.to_csv(tmp_path / "a.csv", index=False)
     t2.to_csv(tmp_path / "b.csv", index=False)
-    s = run_summary([tmp_path / "a.csv", tmp_path / "b.csv"], tmp_path / "summary.csv")
+    s = run_summary(tables=[tmp_path / "a.csv", tmp_path / "b.csv"], summary=tmp_path / "s.csv")
     assert s["dive"].tolist() == ["d1"] * 4 + ["d2"] * 2
-    assert pd.read_csv(tmp_path / "summary.csv")["object_id"].tolist() == s["object_id"].tolist()
+    assert pd.read_csv(tmp_path / "s.csv")["object_id"].tolist() == s["object_id"].tolist()
     assert to_geodataframe(s).crs.to_epsg() == 4326
 
 
@@ -402,9 +423,11 @@ def test_uncertainty_over_frame_subsets_reaches_the_table(dive, tmp_path):
     a = dive["a"]
     conf = {"n_subsets": 3, "fraction": 0.7, "seed": 1}
     stages = {"refine_pose": REFINE}
-    out = run_uncertainty(
-        a["hypotheses"], a["cameras"], a["clouds"], a["cad"], tmp_path / "u.json", conf, stages
-    )
+    out = uncertainty.run(
+        hypotheses=a["hypotheses"], cameras=a["cameras"],
+        cloud_object=a["clouds"]["cloud_object"], cloud_floor=a["clouds"]["cloud_floor"],
+        uncertainty=tmp_path / "u.json", cad=a["cad"], conf=conf, stages=stages,
+    )  # fmt: skip
     assert out["status"] == "ok" and out["n_ok"] == 3 and len(out["subsets"]) == 3
     assert all(len(s["frames"]) == 4 for s in out["subsets"])
     assert len({tuple(s["frames"]) for s in out["subsets"]}) > 1

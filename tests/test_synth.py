@@ -16,7 +16,6 @@ import trimesh
 import yaml
 from scipy.spatial import cKDTree
 
-from poseidon.evaluate.bop import burial_depth, burial_ratio, oriented_height
 from poseidon.geometry.render import Renderer
 from poseidon.geometry.transforms import invert, make_T, rigid_error
 from poseidon.inputs.cad import load_registry
@@ -158,13 +157,13 @@ def test_matrices_rigid_and_consistent(dive):
 def test_burial_depth_is_the_papers(dive, registry):
     for obj in _objects(dive):
         gt = json.loads((obj / "gt.json").read_text())
-        vertices = registry[gt["cad_model"]].load_mesh().vertices
-        T = np.array(gt["T_obj2floor"])
-        assert gt["burial_depth_m"] == pytest.approx(burial_depth(vertices, T), abs=1e-7)
-        assert gt["oriented_height_m"] == pytest.approx(oriented_height(vertices, T), abs=1e-7)
-        assert gt["burial_ratio"] == pytest.approx(burial_ratio(vertices, T), abs=1e-7)
-        posed_z = vertices @ T[2, :3] + T[2, 3]
-        assert posed_z.min() == pytest.approx(-gt["burial_depth_m"], abs=1e-7)
+        mesh = registry[gt["cad_model"]].load_mesh()
+        posed = mesh.copy().apply_transform(np.array(gt["T_obj2floor"]))
+        # trimesh's bounds of the posed mesh, not the generator's own formula
+        (_, _, z_low), (_, _, z_high) = posed.bounds
+        assert z_low == pytest.approx(-gt["burial_depth_m"], abs=1e-7)
+        assert gt["oriented_height_m"] == pytest.approx(z_high - z_low, abs=1e-7)
+        assert gt["burial_ratio"] == pytest.approx(-z_low / (z_high - z_low), abs=1e-7)
         low, high = DIFFICULTIES[gt["difficulty"]].burial_m
         assert 0.0 < gt["burial_depth_m"] <= high
         assert 0.01 <= gt["encrustation_m"] <= 0.03

@@ -12,8 +12,11 @@ import trimesh
 
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
+from poseidon.inputs import dag  # noqa: E402
 from poseidon.inputs.cad import load_registry  # noqa: E402
+from poseidon.pose import crops  # noqa: E402
 from poseidon.pose import templates as tp  # noqa: E402
+from poseidon.pose import viewsphere as vs  # noqa: E402
 from poseidon.pose.retrieval import build_tfidf, fit_pca, fit_vocabulary, nearest  # noqa: E402
 
 SMALL = {
@@ -39,7 +42,7 @@ def small_set(barrel, tmp_path_factory):
 
 
 def test_viewsphere_is_even():
-    v = tp.viewsphere(57)
+    v = vs.viewsphere(57)
     np.testing.assert_allclose(np.linalg.norm(v, axis=1), 1.0)
     assert np.linalg.norm(v.mean(axis=0)) < 0.02
     angles = np.arccos(np.clip(v @ v.T, -1, 1)) + np.eye(57) * 10
@@ -50,8 +53,8 @@ def test_viewsphere_is_even():
 def test_crop_camera_frames_the_box_with_padding():
     K = np.array([[800.0, 0, 640], [0, 800, 360], [0, 0, 1]])
     px = np.array([[900.0, 500], [1100, 520], [1000, 700], [950, 640]])
-    K_c, R = tp.crop_camera(tp.pixel_rays(px, K), 420, 0.2)
-    uvw = tp.pixel_rays(px, K) @ R.T @ K_c.T
+    K_c, R = crops.crop_camera(crops.pixel_rays(px, K), 420, 0.2)
+    uvw = crops.pixel_rays(px, K) @ R.T @ K_c.T
     uv = uvw[:, :2] / uvw[:, 2:]
     lo, hi = uv.min(axis=0), uv.max(axis=0)
     assert max(hi - lo) == pytest.approx(420 / 1.4)
@@ -64,12 +67,12 @@ def test_template_patches_lie_on_the_mesh_and_reproject(barrel):
     mesh = barrel.load_mesh()
     conf = {**SMALL, "n_viewpoints": 3, "n_inplane": 2}
     n = 0
-    for t in tp.render_templates(barrel, conf):
+    for t in vs.render_templates(barrel, tp.make_conf(conf)):
         assert t.rgb.shape == (168, 168, 3) and t.mask.any()
         ys, xs = np.nonzero(t.mask)
         side = max(xs.max() - xs.min() + 1, ys.max() - ys.min() + 1)
         assert side == pytest.approx(168 / 1.4, abs=2)  # the box fills the padded crop
-        pts, valid = tp.patch_points(t.depth, t.mask, t.K, t.T_obj2cam, 0.02)
+        pts, valid = crops.patch_points(t.depth, t.mask, t.K, t.T_obj2cam, 0.02)
         p = pts[valid]
         assert len(p) > 20
         _, dist, _ = trimesh.proximity.closest_point(mesh, p)
@@ -77,7 +80,7 @@ def test_template_patches_lie_on_the_mesh_and_reproject(barrel):
         cam = p @ t.T_obj2cam[:3, :3].T + t.T_obj2cam[:3, 3]
         uv = cam @ t.K.T
         uv = uv[:, :2] / uv[:, 2:]
-        np.testing.assert_allclose(uv, tp.patch_centres_px(168)[valid], atol=1e-6)
+        np.testing.assert_allclose(uv, crops.patch_centres_px(168)[valid], atol=1e-6)
         n += 1
     assert n == 6
 
@@ -96,7 +99,7 @@ def test_key_follows_the_parameters_and_the_mesh(barrel, tmp_path):
     other = tmp_path / "barrel.ply"
     other.write_bytes(barrel.mesh_path.read_bytes() + b"\n")
     assert tp.template_key(SMALL, other) != key
-    with pytest.raises(ValueError, match="unknown option"):
+    with pytest.raises(ValueError, match="unknown setting"):
         tp.template_key({**SMALL, "n_views": 3}, barrel.mesh_path)
 
 
@@ -147,7 +150,7 @@ def test_rule_shares_one_set_per_model_and_refuses_clashing_names(barrel, tmp_pa
         return NS(objects={o: NS(cad_model=m, cad_path=p) for o, (m, p) in objects.items()})
 
     dives = {"d1": dive(a=("barrel", barrel.mesh_path)), "d2": dive(b=("barrel", barrel.mesh_path))}
-    rule = tp.TemplateRule(SMALL, "res", dives)
+    rule = dag.TemplateRule(SMALL, "res", dives)
     key = tp.template_key(SMALL, barrel.mesh_path)
     assert rule.folder(NS(dive="d1", object="a")) == f"res/templates/barrel/{key}"
     assert rule.folder(NS(dive="d2", object="b")) == rule.folder(NS(dive="d1", object="a"))
@@ -155,4 +158,4 @@ def test_rule_shares_one_set_per_model_and_refuses_clashing_names(barrel, tmp_pa
     other = tmp_path / "barrel.ply"
     other.write_bytes(barrel.mesh_path.read_bytes())
     with pytest.raises(ValueError, match="stands for two meshes"):
-        tp.TemplateRule(SMALL, "res", {**dives, "d3": dive(c=("barrel", other))})
+        dag.TemplateRule(SMALL, "res", {**dives, "d3": dive(c=("barrel", other))})

@@ -66,12 +66,21 @@ def wide_clip(tmp_path_factory):
     dive = generate_dive(root / "dive", SEED, n_objects=1, n_frames=N_FRAMES, width=W, height=H)
     obj = next(p for p in dive.iterdir() if p.is_dir())
     preprocess_images(obj / "frames", root / "images", dive / "overlay.png")
-    sfm.main({"num_threads": 2}, root / "images", root / "sfm", root / "sfm.json")
+    sfm.run(
+        conf={"num_threads": 2},
+        images=root / "images",
+        model=root / "sfm",
+        report=root / "sfm.json",
+    )
     und = root / "undistorted"
     undistort.run(
-        root / "sfm", root / "sfm.json", root / "images", und / "images", und / "sparse",
-        root / "cameras.json",
-    )  # fmt: skip
+        model=root / "sfm",
+        report=root / "sfm.json",
+        images=root / "images",
+        undistorted=und / "images",
+        sparse=und / "sparse",
+        cameras=root / "cameras.json",
+    )
     return root, obj, read_json(obj / "gt.json")
 
 
@@ -81,12 +90,22 @@ def known_clip(wide_clip):
     ``camera: {model: OPENCV, params: [...]}``): sfm holds it, undistort takes it out."""
     root, _, gt = wide_clip
     out = root / "known"
-    sfm.main({"num_threads": 2}, root / "images", out / "sfm", out / "sfm.json", gt["camera"])
+    sfm.run(
+        conf={"num_threads": 2},
+        images=root / "images",
+        model=out / "sfm",
+        report=out / "sfm.json",
+        camera=gt["camera"],
+    )
     und = out / "undistorted"
     undistort.run(
-        out / "sfm", out / "sfm.json", root / "images", und / "images", und / "sparse",
-        out / "cameras.json",
-    )  # fmt: skip
+        model=out / "sfm",
+        report=out / "sfm.json",
+        images=root / "images",
+        undistorted=und / "images",
+        sparse=und / "sparse",
+        cameras=out / "cameras.json",
+    )
     return out
 
 
@@ -247,9 +266,13 @@ def test_a_lens_that_moves_no_pixel_keeps_its_frames(wide_clip, tmp_path):
     write_json(tmp_path / "sfm.json", report)
     und = tmp_path / "undistorted"
     undistort.run(
-        tmp_path / "sfm", tmp_path / "sfm.json", root / "images", und / "images", und / "sparse",
-        tmp_path / "cameras.json",
-    )  # fmt: skip
+        model=tmp_path / "sfm",
+        report=tmp_path / "sfm.json",
+        images=root / "images",
+        undistorted=und / "images",
+        sparse=und / "sparse",
+        cameras=tmp_path / "cameras.json",
+    )
     cams = read_json(tmp_path / "cameras.json")
     assert not cams["camera"]["removed"]
     name = sorted((und / "images").iterdir())[0].name

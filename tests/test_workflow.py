@@ -94,3 +94,38 @@ def test_real_run_writes_checked_manifests(tmp_path):
     manifest = yaml.safe_load((out / "dive_a" / "o1" / "input.json").read_text())
     assert len(manifest["frames"]) == 3 and manifest["cad_model"] == "barrel"
     assert not (out / "dive_a" / "o2").exists()
+
+
+def test_every_rule_runs_its_own_script_and_stage_function():
+    """rule X -> workflow/scripts/X.py -> poseidon.<phase>.X.run, as docs/RULES.md says; the
+    rule's named inputs, outputs and params are the function's keyword arguments."""
+    import importlib
+    import inspect
+
+    sys.path.insert(0, str(REPO / "docs"))
+    from rules_table import rules, table
+
+    assert (REPO / "docs" / "RULES.md").read_text() == table(), "run python docs/rules_table.py"
+    rows = rules()
+    assert len(rows) >= 20
+    for name, _, script, call in rows:
+        assert script == f"workflow/scripts/{name}.py", (name, script)
+        module, _, func = call.rpartition(".")
+        assert module.startswith("poseidon.") and module.endswith(f".{name}") and func == "run"
+        run = importlib.import_module(module).run
+        params = inspect.signature(run).parameters.values()
+        assert all(p.kind == p.KEYWORD_ONLY for p in params), (name, "takes keywords only")
+
+
+def test_bad_backend_settings_stop_the_dag_naming_the_key(tmp_path):
+    """Backend blocks are checked against each backend's declared options when the DAG is
+    built: a misspelt key and a value of the wrong type are named."""
+    dive = write_dive(tmp_path / "dive")
+    cfg = tmp_path / "c.yaml"
+    bad = {"dense": {"cpu": {"block_sise": 9}}, "templates": {"silhouette": {"n_rays": "16"}}}
+    cfg.write_text(yaml.safe_dump({"dives": [str(dive)], "results_dir": str(tmp_path), **bad}))
+    cmd = [SNAKEMAKE, "-n", "--nolock", "--configfile", str(cfg)]
+    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert proc.returncode != 0
+    assert "dense.cpu: unknown setting 'block_sise'" in proc.stderr
+    assert "templates.silhouette.n_rays: expected int, got '16'" in proc.stderr

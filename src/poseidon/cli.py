@@ -55,8 +55,8 @@ def _make_cad(args: argparse.Namespace) -> int:
 def _fetch_models(args: argparse.Namespace) -> int:
     import yaml
 
+    from poseidon.core.config import deep_merge
     from poseidon.inputs.models import KINDS, configured_models, fetch
-    from poseidon.segment.base import deep_merge
 
     config: dict = {}
     for path in args.configfile:

@@ -5,7 +5,11 @@ from pathlib import Path
 
 from snakemake.exceptions import WorkflowError
 
+from poseidon.inputs.dag import SegmentRule, TemplateRule, backend_config_errors
 from poseidon.inputs.dive import DiveError, load_dive
+
+if backend_config_errors(config):
+    raise WorkflowError("config:\n" + "\n".join(backend_config_errors(config)))
 
 RESULTS = config["results_dir"]
 NAME = "[A-Za-z0-9][A-Za-z0-9_.-]*"
@@ -86,6 +90,18 @@ def get_overlay_mask(wildcards):
 
 def get_crop(wildcards):
     return DIVES[wildcards.dive].settings.get("crop")
+
+
+def get_camera(wildcards):
+    """The dive's known calibration (dive.yaml `camera`), or None to estimate it."""
+    return DIVES[wildcards.dive].settings.get("camera")
+
+
+# Input functions of segment.smk: the object's backend (config, overrides) decides what the
+# rule reads.
+SEGMENT = SegmentRule(config["segment"], RESULTS, DIVES, config["cad_registry"])
+# Input functions of pose.smk: the template set of each CAD model, keyed by its settings.
+TEMPLATES = TemplateRule(config["templates"], RESULTS, DIVES)
 
 
 def get_dive_report(wildcards):

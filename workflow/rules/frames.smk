@@ -23,8 +23,8 @@ rule frames:
 
 rule preprocess:
     input:
-        images=f"{RESULTS}/{{dive}}/{{object}}/images_raw",
-        overlay=get_overlay_mask,
+        raw=f"{RESULTS}/{{dive}}/{{object}}/images_raw",
+        dive_overlay=get_overlay_mask,
     output:
         images=directory(f"{RESULTS}/{{dive}}/{{object}}/images"),
         report=f"{RESULTS}/{{dive}}/{{object}}/preprocess.json",

@@ -12,9 +12,9 @@ rule check_dive:
         "../envs/poseidon.yaml"
     threads: 1
     params:
-        report=get_dive_report,
+        content=get_dive_report,
     script:
-        "../scripts/write_json.py"
+        "../scripts/check_dive.py"
 
 
 rule check_object:
@@ -30,6 +30,6 @@ rule check_object:
         "../envs/poseidon.yaml"
     threads: 1
     params:
-        report=get_object_manifest,
+        content=get_object_manifest,
     script:
-        "../scripts/write_json.py"
+        "../scripts/check_object.py"

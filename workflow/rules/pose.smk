@@ -1,11 +1,5 @@
 # Monocular coarse pose (paper 3.8): FoundPose templates once per CAD model, shared by every
 # object and dive that uses it, and H pose hypotheses per frame of each object.
-from poseidon.pose.templates import TemplateRule
-
-# Input functions: the template set of each CAD model, keyed by the templates settings.
-TEMPLATES = TemplateRule(config["templates"], RESULTS, DIVES)
-
-
 wildcard_constraints:
     model=NAME,
     key="[0-9a-f]{12}",
@@ -26,6 +20,7 @@ rule templates:
     resources:
         mem_mb=8000,
     params:
+        model="{model}",
         registry=config["cad_registry"],
         conf=config["templates"],
     script:

@@ -2,11 +2,6 @@
 # frames, dense cloud, object/floor split.
 
 
-# Params function: the dive's known intrinsics (dive.yaml `camera`), or None to estimate them.
-# A lambda, as `snakemake --lint` asks of one-liners in a file of rules.
-get_camera = lambda wildcards: DIVES[wildcards.dive].settings.get("camera")
-
-
 rule sfm:
     input:
         images=f"{RESULTS}/{{dive}}/{{object}}/images",
@@ -36,8 +31,8 @@ rule undistort:
         report=f"{RESULTS}/{{dive}}/{{object}}/sfm.json",
         images=f"{RESULTS}/{{dive}}/{{object}}/images",
     output:
-        images=directory(f"{RESULTS}/{{dive}}/{{object}}/undistorted/images"),
-        model=directory(f"{RESULTS}/{{dive}}/{{object}}/undistorted/sparse"),
+        undistorted=directory(f"{RESULTS}/{{dive}}/{{object}}/undistorted/images"),
+        sparse=directory(f"{RESULTS}/{{dive}}/{{object}}/undistorted/sparse"),
         cameras=f"{RESULTS}/{{dive}}/{{object}}/cameras.json",
     log:
         f"{RESULTS}/{{dive}}/{{object}}/logs/undistort.log",

@@ -1,10 +1,6 @@
 # Segmentation (paper 3.6): one mask per frame from the object's backend, and the models'
 # weights fetched on a connected machine (`snakemake --cores 1 fetch_models`).
 from poseidon.inputs.models import configured_models
-from poseidon.inputs.dag import SegmentRule
-
-# Input functions: the object's backend (config, overrides) decides what the rule reads.
-SEGMENT = SegmentRule(config["segment"], RESULTS, DIVES, config["cad_registry"])
 
 
 rule segment:
@@ -33,7 +29,7 @@ rule segment:
 
 rule fetch_models:
     output:
-        f"{config['segment']['grounded_sam']['models_dir']}/fetched.json",
+        fetched=f"{config['segment']['grounded_sam']['models_dir']}/fetched.json",
     log:
         "logs/fetch_models.log",
     benchmark:

@@ -15,14 +15,14 @@ rule qa:
         mesh=get_cad_mesh,
         gt=get_labels,
     output:
-        frames=report(
+        frames_picture=report(
             f"{RESULTS}/{{dive}}/{{object}}/qa/frames.png",
             caption="../report/qa_frames.rst",
             category="QA pictures",
             subcategory="{dive}",
             labels={"object": "{object}", "picture": "frames"},
         ),
-        burial=report(
+        burial_picture=report(
             f"{RESULTS}/{{dive}}/{{object}}/qa/burial.png",
             caption="../report/qa_burial.rst",
             category="QA pictures",
@@ -39,6 +39,7 @@ rule qa:
     params:
         conf=config["survey"]["qa"],
         cad=get_cad,
+        name="{dive}/{object}",
     script:
         "../scripts/qa.py"
 
@@ -138,7 +139,7 @@ rule maps:
 
 rule results_table:
     input:
-        metrics=get_dive_metrics,
+        object_metrics=get_dive_metrics,
         table=f"{RESULTS}/{{dive}}/burial.csv",
     output:
         metrics=report(

@@ -3,7 +3,7 @@
 
 rule sample_dive:
     output:
-        directory(config["sample_dive"]["out"]),
+        dive=directory(config["sample_dive"]["out"]),
     log:
         "logs/sample_dive.log",
     benchmark:

@@ -1,19 +1,6 @@
-"""Rule evaluate: the object's poses and burial depth against its gt.json."""
+"""Rule evaluate: the object's poses and burial depth scored against its labels."""
 
-import sys
+from poseidon.core.snake import run_rule
+from poseidon.evaluate.evaluate import run
 
-from poseidon.aggregate.refine_pose import cad_for
-from poseidon.evaluate.evaluate import run_evaluate
-
-sys.stderr = open(snakemake.log[0], "w")  # noqa: F821
-sm = snakemake  # noqa: F821
-run_evaluate(
-    sm.input.gt,
-    sm.input.pose,
-    sm.input.burial,
-    sm.input.hypotheses,
-    sm.input.cameras,
-    cad_for(sm.params.cad),
-    sm.output.metrics,
-    sm.params.conf,
-)
+run_rule(run, snakemake)  # noqa: F821

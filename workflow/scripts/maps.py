@@ -1,19 +1,6 @@
-"""Rule maps: burial_map.png and burial_map.html of one dive (paper Figure 14)."""
+"""Rule maps: the dive's burial maps (PNG and HTML)."""
 
-import sys
+from poseidon.core.snake import run_rule
+from poseidon.survey.maps import run
 
-from poseidon.survey.maps import run_maps
-
-sys.stderr = open(snakemake.log[0], "w")  # noqa: F821
-sm = snakemake  # noqa: F821
-pictures = dict(zip(sm.params.objects, sm.input.qa, strict=True))
-run_maps(
-    sm.input.table,
-    sm.input.regions,
-    pictures,
-    sm.output.png,
-    sm.output.html,
-    sm.params.conf,
-    sm.params.title,
-)
-print(f"wrote {sm.output.png} and {sm.output.html}", file=sys.stderr)
+run_rule(run, snakemake)  # noqa: F821

@@ -1,20 +1,6 @@
-"""Render the synthetic sample dive described by ``config['sample_dive']``."""
+"""Rule sample_dive: render the synthetic sample dive."""
 
-import sys
-from pathlib import Path
+from poseidon.core.snake import run_rule
+from poseidon.synth.sample_dive import run
 
-from poseidon.synth import generate_dive
-
-sys.stderr = open(snakemake.log[0], "w")  # noqa: F821
-p = snakemake.params.synth  # noqa: F821
-generate_dive(
-    Path(snakemake.output[0]),  # noqa: F821
-    seed=p["seed"],
-    n_objects=p["objects"],
-    difficulty=p["difficulty"],
-    n_frames=p.get("frames"),
-    width=p["width"],
-    height=p["height"],
-    models=p.get("models"),
-    lens=p.get("lens", "rov"),
-)
+run_rule(run, snakemake)  # noqa: F821

@@ -11,8 +11,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from poseidon.aggregate.scale import closed_form_scale
-from poseidon.evaluate.bop import burial_depth
+from poseidon.aggregate.measures import burial_depth
 from poseidon.geometry.transforms import apply, invert
 
 
@@ -33,6 +32,14 @@ def hypothesis_depths(
     return np.array([burial_depth(vertices, T_w2f @ T) for T in poses])
 
 
+def frame_groups(frames: list) -> list[np.ndarray]:
+    """Indices of the values of each frame, in the order frames first appear."""
+    groups: dict = {}
+    for k, f in enumerate(frames):
+        groups.setdefault(f, []).append(k)
+    return [np.array(g) for g in groups.values()]
+
+
 def frame_bootstrap(values: np.ndarray, frames: list, n: int = 200, seed: int = 0) -> np.ndarray:
     """Means of ``values`` over ``n`` resamplings of their frames with replacement.
 
@@ -40,45 +47,13 @@ def frame_bootstrap(values: np.ndarray, frames: list, n: int = 200, seed: int = 
     independent draws.
     """
     values = np.asarray(values, dtype=float)
-    groups = {}
-    for k, f in enumerate(frames):
-        groups.setdefault(f, []).append(k)
-    index = [np.array(g) for g in groups.values()]
+    index = frame_groups(frames)
     rng = np.random.default_rng(seed)
     out = np.empty(n)
     for i in range(n):
         pick = rng.integers(0, len(index), len(index))
         out[i] = values[np.concatenate([index[p] for p in pick])].mean()
     return out
-
-
-def scale_spread(
-    a: np.ndarray, b: np.ndarray, frames: list, n: int = 200, seed: int = 0
-) -> float | None:
-    """Relative std of the closed-form scale over resamplings of the inliers' frames; None
-    where fewer than 3 frames hold inliers or most resamplings leave s unobservable.
-
-    ``a``, ``b``: the scale inliers' hypothesis vectors (see :mod:`poseidon.scale`). A depth
-    read off a plane ``h`` meters below the cameras moves by about ``h`` times this.
-    """
-    groups = {}
-    for k, f in enumerate(frames):
-        groups.setdefault(f, []).append(k)
-    index = [np.array(g) for g in groups.values()]
-    if len(index) < 3:
-        return None
-    rng = np.random.default_rng(seed)
-    s = []
-    for _ in range(n):
-        pick = np.concatenate([index[p] for p in rng.integers(0, len(index), len(index))])
-        try:
-            s.append(closed_form_scale(a[pick], b[pick]))
-        except ValueError:
-            continue
-    s = np.asarray(s)
-    if len(s) < n // 2 or np.median(s) <= 0:
-        return None
-    return float(np.std(s) / np.median(s))
 
 
 def floor_coverage(

@@ -1,28 +1,28 @@
-"""Multiview aggregation stages (paper 3.9): scale, refine_pose, and what they read and write.
+"""The refine_pose stage (paper 3.9.2): ICP of every scale inlier against the object cloud,
+then symmetry-aware averaging of the poses.
 
-Every stage writes its files even when the object cannot be processed, with a ``status``
-that is ``"ok"`` or says why not; a later stage passes an upstream failure on. So one
+Like every aggregation stage it writes its files even when the object cannot be processed,
+with a ``status`` that is ``"ok"`` or says why not, and passes an upstream failure on: one
 object that fails never keeps the dive's table from being made.
 """
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import numpy as np
 import trimesh
 
-from poseidon.aggregate.evidence import scale_spread
 from poseidon.aggregate.icp import refine_poses
 from poseidon.aggregate.rotation_avg import align_poses, average_poses
-from poseidon.aggregate.scale import ransac_scale
+from poseidon.core.config import merge_conf
 from poseidon.core.io import read_json, upstream_status, write_json
+from poseidon.core.ply import read_points
 from poseidon.geometry.transforms import invert, make_T
-from poseidon.inputs.cad import CadModel, load_registry, model_from_mesh
-from poseidon.reconstruct.segment_cloud import read_ply, write_ply
+from poseidon.inputs.cad import CadModel, cad_for
 
-SCALE_CONF = {"threshold_m": 0.15, "iterations": 2000, "min_frames": 3, "seed": 0}
-REFINE_CONF = {
+default_conf = {
     "icp": True,
     "icp_t_std": 2.0,
     "icp_rounds": 10,
@@ -36,113 +36,6 @@ REFINE_CONF = {
     "rotation_threshold_rad": 0.2,
     "seed": 0,
 }
-
-
-def cad_for(ref: dict) -> CadModel:
-    """The CAD model of ``ref`` (``cad_model``, ``cad_path``, optional ``registry``): its
-    registry entry, or the bare mesh it names."""
-    registry = load_registry(ref.get("registry"))
-    if ref["cad_model"] in registry:
-        return registry[ref["cad_model"]]
-    return model_from_mesh(ref["cad_path"])
-
-
-def read_points(path: str | Path) -> np.ndarray:
-    """Points (N, 3) of a PLY point cloud, as floats; empty for an empty cloud."""
-    return read_ply(path).points.astype(float)
-
-
-def _scale_cloud(src: Path, dst: Path, s: float) -> None:
-    pc = read_ply(src)
-    pc.points = pc.points * np.float32(s)
-    write_ply(dst, pc, [f"scaled by {s:.9g} to meters"])
-
-
-def hypothesis_arrays(hyps: dict, cams: dict) -> tuple[list, np.ndarray, np.ndarray]:
-    """(keys, a, b) for every hypothesis of a registered frame, in meters and unscaled units.
-
-    ``a = R_cam2world t_obj2cam`` and ``b`` = the unscaled camera centre (see scale.py).
-    """
-    keys, a, b = [], [], []
-    for stem, frame_hyps in hyps.get("frames", {}).items():
-        cam = cams["frames"].get(stem)
-        if cam is None:
-            continue
-        T = np.asarray(cam["T_cam2world"], dtype=float)
-        for j, h in enumerate(frame_hyps):
-            keys.append([stem, j])
-            a.append(T[:3, :3] @ np.asarray(h["t"], dtype=float).reshape(3))
-            b.append(T[:3, 3])
-    return keys, np.asarray(a).reshape(-1, 3), np.asarray(b).reshape(-1, 3)
-
-
-def scaled_cameras(cams: dict, s: float) -> dict:
-    """cameras.json with camera translations multiplied by ``s`` (now in meters)."""
-    out = {**cams, "units": "m", "scale": s, "frames": {}}
-    for stem, cam in cams["frames"].items():
-        T = np.asarray(cam["T_cam2world"], dtype=float).copy()
-        T[:3, 3] *= s
-        out["frames"][stem] = {**cam, "T_cam2world": T}
-    return out
-
-
-def run_scale(
-    hypotheses: Path,
-    cameras: Path,
-    clouds: dict[str, Path],
-    out_json: Path,
-    out_dir: Path,
-    conf: dict | None = None,
-    segmentation: Path | None = None,
-) -> dict:
-    """The scale stage: write ``scale.json`` and ``scaled/`` (cameras.json and clouds).
-
-    ``segmentation`` is the clouds' cloud_segmentation.json: a dense or segment_cloud failure
-    recorded there reaches the object's row even where the masks (and so the hypotheses) were
-    made without the cloud."""
-    conf = {**SCALE_CONF, **(conf or {})}
-    hyps, cams = read_json(hypotheses), read_json(cameras)
-    result = {"units": "m", "stage": "scale", "threshold_m": conf["threshold_m"]}
-    status = upstream_status(cams, *([read_json(segmentation)] if segmentation else []), hyps)
-    keys, a, b = hypothesis_arrays(hyps, cams)
-    n_frames = len({k[0] for k in keys})
-    if status == "ok" and n_frames < conf["min_frames"]:
-        status = f"scale: only {n_frames} registered frame(s) with hypotheses"
-    s = float("nan")
-    if status == "ok":
-        try:
-            fit = ransac_scale(a, b, conf["threshold_m"], conf["iterations"], conf["seed"])
-        except ValueError as exc:
-            status = f"scale: {exc}"
-        else:
-            s = fit.s
-            inlier_frames = [k[0] for k, ok in zip(keys, fit.inliers, strict=True) if ok]
-            result.update(
-                {
-                    "inliers": [k for k, ok in zip(keys, fit.inliers, strict=True) if ok],
-                    "n_inlier_frames": len(set(inlier_frames)),
-                    "n_frames": n_frames,
-                    "s_rel_std": scale_spread(
-                        a[fit.inliers], b[fit.inliers], inlier_frames, seed=conf["seed"]
-                    ),
-                    "n_hypotheses": len(keys),
-                    "n_inliers": int(fit.inliers.sum()),
-                    "inlier_fraction": float(fit.inliers.mean()),
-                    "centre_world": fit.centre,
-                    "residual_median_m": float(np.median(fit.residuals[fit.inliers])),
-                }
-            )
-    result.update({"status": status, "s": s if np.isfinite(s) else None})
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    factor = s if np.isfinite(s) else 1.0
-    scaled = scaled_cameras(cams, factor)
-    scaled["status"] = status
-    write_json(out_dir / "cameras.json", scaled)
-    for name, src in clouds.items():
-        _scale_cloud(Path(src), out_dir / f"{name}.ply", factor)
-    write_json(out_json, result)
-    return result
 
 
 def _downsample(points: np.ndarray, n_max: int, seed: int) -> np.ndarray:
@@ -172,24 +65,30 @@ def _icp(poses: np.ndarray, cad: CadModel, scaled_dir: Path, conf: dict, result:
     return refine_poses(poses, samples, mesh.face_normals[faces], cloud, axes, conf)
 
 
-def run_refine(
+def run(
+    *,
     hypotheses: Path,
-    scale_json: Path,
-    scaled_dir: Path,
-    cad: CadModel,
-    out_json: Path,
+    scale: Path,
+    scaled: Path,
+    pose: Path,
+    cad: dict | CadModel,
     conf: dict | None = None,
 ) -> dict:
-    """The refine_pose stage: ICP of every scale inlier, then symmetry-aware averaging.
+    """The refine_pose stage: ICP of every scale inlier (``hypotheses``, ``scale``: scale.json,
+    ``scaled``: the scaled cameras and clouds), then symmetry-aware averaging, to ``pose``
+    (pose.json); returns its content. ``cad`` is the object's CAD model or its reference
+    (:func:`poseidon.inputs.cad.cad_for`).
 
     The ICP results that explain the cloud best are averaged (see
     :func:`poseidon.icp.refine_poses`); the average of the monocular poses alone is kept as
     ``T_obj2world_monocular``, and every scale inlier's poses, aligned to the final
     rotation, under ``hypotheses`` (burial reads them for its evidence).
     """
-    conf = {**REFINE_CONF, **(conf or {})}
-    hyps, sc = read_json(hypotheses), read_json(scale_json)
-    cams = read_json(Path(scaled_dir) / "cameras.json")
+    conf = merge_conf(default_conf, conf, "refine_pose")
+    cad = cad_for(cad)
+    scaled_dir = Path(scaled)
+    hyps, sc = read_json(hypotheses), read_json(scale)
+    cams = read_json(scaled_dir / "cameras.json")
     result = {"units": "m", "stage": "refine_pose", "icp": bool(conf["icp"])}
     status = upstream_status(sc)
     poses = []
@@ -256,5 +155,6 @@ def run_refine(
             }
         )
     result["status"] = status
-    write_json(out_json, result)
+    write_json(pose, result)
+    print(f"status {status}", file=sys.stderr)
     return result

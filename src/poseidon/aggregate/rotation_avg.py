@@ -19,15 +19,11 @@ from poseidon.geometry.transforms import rotation_angle
 
 
 def markley_mean(rotations: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
-    """Average of 3x3 rotations (N, 3, 3) as the principal eigenvector of ``sum w q q^T``.
-
-    The outer product makes the result independent of each quaternion's sign.
-    """
-    q = Rotation.from_matrix(np.asarray(rotations, dtype=float)).as_quat()
-    w = np.ones(len(q)) if weights is None else np.asarray(weights, dtype=float)
-    M = (q * w[:, None]).T @ q
-    _, vecs = np.linalg.eigh(M)
-    return Rotation.from_quat(vecs[:, -1]).as_matrix()
+    """Average of 3x3 rotations (N, 3, 3): the rotation whose quaternion is the principal
+    eigenvector of ``sum w q q^T``, independent of each quaternion's sign (Markley et al.,
+    "Averaging Quaternions", J. Guidance, Control, and Dynamics 30(4), 2007), which is what
+    scipy's ``Rotation.mean`` computes."""
+    return Rotation.from_matrix(np.asarray(rotations, dtype=float)).mean(weights).as_matrix()
 
 
 def symmetries_to(rotations: np.ndarray, R_ref: np.ndarray, symmetries: Mapping) -> np.ndarray:

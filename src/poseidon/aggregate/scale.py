@@ -9,9 +9,18 @@ hypotheses do not pull it.
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
+
+from poseidon.aggregate.evidence import frame_groups
+from poseidon.core.config import merge_conf
+from poseidon.core.io import read_json, upstream_status, write_json
+from poseidon.core.ply import read_ply, write_ply
+
+default_conf = {"threshold_m": 0.15, "iterations": 2000, "min_frames": 3, "seed": 0}
 
 
 def closed_form_scale(a: np.ndarray, b: np.ndarray) -> float:
@@ -27,6 +36,32 @@ def closed_form_scale(a: np.ndarray, b: np.ndarray) -> float:
     if den <= 0:
         raise ValueError("the cameras do not move: the scale is not observable")
     return -float(np.sum(db * (a - a.mean(axis=0)))) / den
+
+
+def scale_spread(
+    a: np.ndarray, b: np.ndarray, frames: list, n: int = 200, seed: int = 0
+) -> float | None:
+    """Relative std of the closed-form scale over resamplings of the inliers' frames; None
+    where fewer than 3 frames hold inliers or most resamplings leave s unobservable.
+
+    ``a``, ``b``: the scale inliers' hypothesis vectors (see the module docstring). A depth
+    read off a plane ``h`` meters below the cameras moves by about ``h`` times this.
+    """
+    index = frame_groups(frames)
+    if len(index) < 3:
+        return None
+    rng = np.random.default_rng(seed)
+    s = []
+    for _ in range(n):
+        pick = np.concatenate([index[p] for p in rng.integers(0, len(index), len(index))])
+        try:
+            s.append(closed_form_scale(a[pick], b[pick]))
+        except ValueError:
+            continue
+    s = np.asarray(s)
+    if len(s) < n // 2 or np.median(s) <= 0:
+        return None
+    return float(np.std(s) / np.median(s))
 
 
 @dataclass
@@ -105,3 +140,101 @@ def ransac_scale(
     if final.sum() >= inl.sum():
         inl = final
     return ScaleFit(float(s), inl, centre, res)
+
+
+def _scale_cloud(src: Path, dst: Path, s: float) -> None:
+    pc = read_ply(src)
+    pc.points = pc.points * np.float32(s)
+    write_ply(dst, pc, [f"scaled by {s:.9g} to meters"])
+
+
+def hypothesis_arrays(hyps: dict, cams: dict) -> tuple[list, np.ndarray, np.ndarray]:
+    """(keys, a, b) for every hypothesis of a registered frame, in meters and unscaled units.
+
+    ``a = R_cam2world t_obj2cam`` and ``b`` = the unscaled camera centre (see scale.py).
+    """
+    keys, a, b = [], [], []
+    for stem, frame_hyps in hyps.get("frames", {}).items():
+        cam = cams["frames"].get(stem)
+        if cam is None:
+            continue
+        T = np.asarray(cam["T_cam2world"], dtype=float)
+        for j, h in enumerate(frame_hyps):
+            keys.append([stem, j])
+            a.append(T[:3, :3] @ np.asarray(h["t"], dtype=float).reshape(3))
+            b.append(T[:3, 3])
+    return keys, np.asarray(a).reshape(-1, 3), np.asarray(b).reshape(-1, 3)
+
+
+def scaled_cameras(cams: dict, s: float) -> dict:
+    """cameras.json with camera translations multiplied by ``s`` (now in meters)."""
+    out = {**cams, "units": "m", "scale": s, "frames": {}}
+    for stem, cam in cams["frames"].items():
+        T = np.asarray(cam["T_cam2world"], dtype=float).copy()
+        T[:3, 3] *= s
+        out["frames"][stem] = {**cam, "T_cam2world": T}
+    return out
+
+
+def run(
+    *,
+    hypotheses: Path,
+    cameras: Path,
+    cloud_object: Path,
+    cloud_floor: Path,
+    scale: Path,
+    scaled: Path,
+    segmentation: Path | None = None,
+    conf: dict | None = None,
+) -> dict:
+    """The scale stage: the metric scale from the ``hypotheses`` and ``cameras`` to ``scale``
+    (scale.json, whose content it returns), and the cameras and clouds multiplied by it into
+    ``scaled/``. ``segmentation`` is the clouds' cloud_segmentation.json: a dense or
+    segment_cloud failure recorded there reaches the object's row even where the masks (and
+    so the hypotheses) were made without the cloud."""
+    conf = merge_conf(default_conf, conf, "scale")
+    clouds = {"cloud_object": cloud_object, "cloud_floor": cloud_floor}
+    out_json, out_dir = scale, scaled
+    hyps, cams = read_json(hypotheses), read_json(cameras)
+    result = {"units": "m", "stage": "scale", "threshold_m": conf["threshold_m"]}
+    status = upstream_status(cams, *([read_json(segmentation)] if segmentation else []), hyps)
+    keys, a, b = hypothesis_arrays(hyps, cams)
+    n_frames = len({k[0] for k in keys})
+    if status == "ok" and n_frames < conf["min_frames"]:
+        status = f"scale: only {n_frames} registered frame(s) with hypotheses"
+    s = float("nan")
+    if status == "ok":
+        try:
+            fit = ransac_scale(a, b, conf["threshold_m"], conf["iterations"], conf["seed"])
+        except ValueError as exc:
+            status = f"scale: {exc}"
+        else:
+            s = fit.s
+            inlier_frames = [k[0] for k, ok in zip(keys, fit.inliers, strict=True) if ok]
+            result.update(
+                {
+                    "inliers": [k for k, ok in zip(keys, fit.inliers, strict=True) if ok],
+                    "n_inlier_frames": len(set(inlier_frames)),
+                    "n_frames": n_frames,
+                    "s_rel_std": scale_spread(
+                        a[fit.inliers], b[fit.inliers], inlier_frames, seed=conf["seed"]
+                    ),
+                    "n_hypotheses": len(keys),
+                    "n_inliers": int(fit.inliers.sum()),
+                    "inlier_fraction": float(fit.inliers.mean()),
+                    "centre_world": fit.centre,
+                    "residual_median_m": float(np.median(fit.residuals[fit.inliers])),
+                }
+            )
+    result.update({"status": status, "s": s if np.isfinite(s) else None})
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    factor = s if np.isfinite(s) else 1.0
+    scaled = scaled_cameras(cams, factor)
+    scaled["status"] = status
+    write_json(out_dir / "cameras.json", scaled)
+    for name, src in clouds.items():
+        _scale_cloud(Path(src), out_dir / f"{name}.ply", factor)
+    write_json(out_json, result)
+    print(f"status {status}, s = {result['s']}", file=sys.stderr)
+    return result

@@ -8,17 +8,18 @@ reconstruction; each subset's files go to a temporary folder, only the summary i
 
 from __future__ import annotations
 
+import sys
 import tempfile
 from pathlib import Path
 
 import numpy as np
 
-from poseidon.aggregate.burial import run_burial
-from poseidon.aggregate.refine_pose import run_refine, run_scale
+from poseidon.aggregate import burial, refine_pose, scale
+from poseidon.core.config import merge_conf
 from poseidon.core.io import read_json, write_json
-from poseidon.inputs.cad import CadModel
+from poseidon.inputs.cad import CadModel, cad_for
 
-UNCERTAINTY_CONF = {"enabled": False, "n_subsets": 6, "fraction": 0.7, "seed": 0}
+default_conf = {"enabled": False, "n_subsets": 6, "fraction": 0.7, "seed": 0}
 MEASURES = {
     "burial_depth_m": ("burial_depth_mean_m", "burial_depth_std_m"),
     "burial_ratio": ("burial_ratio_mean", "burial_ratio_std"),
@@ -54,22 +55,26 @@ def summarise(runs: list[dict]) -> dict:
     return out
 
 
-def run_uncertainty(
+def run(
+    *,
     hypotheses: Path,
     cameras: Path,
-    clouds: dict[str, Path],
-    cad: CadModel,
-    out_json: Path,
+    cloud_object: Path,
+    cloud_floor: Path,
+    uncertainty: Path,
+    cad: dict | CadModel,
     conf: dict | None = None,
-    stage_confs: dict | None = None,
+    stages: dict | None = None,
 ) -> dict:
-    """The uncertainty stage: scale, refine and burial on ``n_subsets`` random frame subsets.
-
-    ``stage_confs`` holds the ``scale``, ``refine_pose`` and ``burial`` settings (those of the
-    main run, so the spread is that of the frames alone). Writes ``uncertainty.json``.
+    """The uncertainty stage: scale, refine_pose and burial on ``n_subsets`` random subsets of
+    the frames, the spread of the burial measures to ``uncertainty`` (uncertainty.json);
+    returns its content. ``stages`` holds the ``scale``, ``refine_pose`` and ``burial``
+    settings (those of the main run, so the spread is that of the frames alone).
     """
-    conf = {**UNCERTAINTY_CONF, **(conf or {})}
-    stage_confs = stage_confs or {}
+    conf = merge_conf(default_conf, conf, "uncertainty")
+    cad = cad_for(cad)
+    stage_confs = stages or {}
+    out_json = uncertainty
     hyps, cams = read_json(hypotheses), read_json(cameras)
     stems = sorted(set(hyps.get("frames", {})) & set(cams.get("frames", {})))
     result = {
@@ -89,34 +94,40 @@ def run_uncertainty(
             h, c = subset_files(hyps, cams, keep)
             write_json(d / "hypotheses.json", h)
             write_json(d / "cameras.json", c)
-            run_scale(
-                d / "hypotheses.json",
-                d / "cameras.json",
-                clouds,
-                d / "scale.json",
-                d / "scaled",
-                stage_confs.get("scale"),
+            scale.run(
+                hypotheses=d / "hypotheses.json",
+                cameras=d / "cameras.json",
+                cloud_object=cloud_object,
+                cloud_floor=cloud_floor,
+                scale=d / "scale.json",
+                scaled=d / "scaled",
+                conf=stage_confs.get("scale"),
             )
-            run_refine(
-                d / "hypotheses.json",
-                d / "scale.json",
-                d / "scaled",
-                cad,
-                d / "pose.json",
-                stage_confs.get("refine_pose"),
+            refine_pose.run(
+                hypotheses=d / "hypotheses.json",
+                scale=d / "scale.json",
+                scaled=d / "scaled",
+                pose=d / "pose.json",
+                cad=cad,
+                conf=stage_confs.get("refine_pose"),
             )
-            b = run_burial(
-                d / "pose.json",
-                d / "scaled",
-                d / "cameras.json",
-                d / "scale.json",
-                cad,
-                d / "burial.json",
-                stage_confs.get("burial"),
+            b = burial.run(
+                pose=d / "pose.json",
+                scale=d / "scale.json",
+                scaled=d / "scaled",
+                cameras=d / "cameras.json",
+                burial=d / "burial.json",
+                cad=cad,
+                conf=stage_confs.get("burial"),
             )
             runs.append({"frames": keep, "status": b["status"], **{k: b.get(k) for k in MEASURES}})
     summary = summarise(runs)
     status = "ok" if summary["n_ok"] >= 2 else f"uncertainty: {summary['n_ok']} subset(s) succeeded"
     result.update({"status": status, **summary, "subsets": runs})
     write_json(out_json, result)
+    print(
+        f"status {status}, {summary['n_ok']} of {conf['n_subsets']} subsets, "
+        f"burial depth std {summary.get('burial_depth_std_m')}",
+        file=sys.stderr,
+    )
     return result

@@ -18,6 +18,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from poseidon.geometry.camera import project
 from poseidon.geometry.transforms import apply, invert, rotation_angle
 
 # BOP 2019/2020 settings (Hodan et al. 2020, section 2.4). Thresholds are written as
@@ -56,12 +57,6 @@ def _as_sym_array(syms: Sequence[np.ndarray]) -> np.ndarray:
     if S.shape[0] == 0:
         raise ValueError("syms must contain at least the identity")
     return S
-
-
-def _project(pts_cam: np.ndarray, K: np.ndarray) -> np.ndarray:
-    """Pinhole projection of (N, 3) camera-frame points to (N, 2) pixel coordinates."""
-    uvw = pts_cam @ np.asarray(K, dtype=float).T
-    return uvw[:, :2] / uvw[:, 2:3]
 
 
 def mssd(
@@ -106,11 +101,11 @@ def mspd(
     R_gt = np.asarray(R_gt, dtype=float)
     t_gt = np.asarray(t_gt, dtype=float).reshape(3)
     pts_est = pts @ np.asarray(R_est, dtype=float).T + np.asarray(t_est, dtype=float).reshape(3)
-    uv_est = _project(pts_est, K)
+    uv_est = project(pts_est, K)[0]
     best = np.inf
     for S in _as_sym_array(syms):
         pts_gt = pts @ (R_gt @ S[:3, :3]).T + (R_gt @ S[:3, 3] + t_gt)
-        best = min(best, float(np.linalg.norm(uv_est - _project(pts_gt, K), axis=1).max()))
+        best = min(best, float(np.linalg.norm(uv_est - project(pts_gt, K)[0], axis=1).max()))
     return best
 
 
@@ -287,34 +282,6 @@ def ar_vsd(vsd_errors_per_instance: np.ndarray, thetas: Sequence[float] = VSD_TH
     if e.ndim != 2:
         raise ValueError(f"expected shape (n_instances, n_taus), got {e.shape}")
     return float(np.mean([recall(e[:, j], thetas) for j in range(e.shape[1])]))
-
-
-def _posed_z(vertices_obj: np.ndarray, T_obj2floor: np.ndarray) -> np.ndarray:
-    z = apply(np.asarray(T_obj2floor, dtype=float), vertices_obj)[:, 2]
-    if z.size == 0:
-        raise ValueError("no vertices")
-    return z
-
-
-def burial_depth(vertices_obj: np.ndarray, T_obj2floor: np.ndarray) -> float:
-    """Burial depth in meters: ``|z|`` of the lowest posed vertex below the floor z=0.
-
-    ``vertices_obj`` is (N, 3) in the object frame and ``T_obj2floor`` poses it in the
-    floor frame (origin on the seafloor plane, +z into the water). The lowest point of a
-    mesh is a vertex, so vertices suffice. An object above the floor has depth 0.
-    """
-    return max(0.0, -float(_posed_z(vertices_obj, T_obj2floor).min()))
-
-
-def oriented_height(vertices_obj: np.ndarray, T_obj2floor: np.ndarray) -> float:
-    """Height in meters of the posed object along the floor normal (max z - min z)."""
-    z = _posed_z(vertices_obj, T_obj2floor)
-    return float(z.max() - z.min())
-
-
-def burial_ratio(vertices_obj: np.ndarray, T_obj2floor: np.ndarray) -> float:
-    """Fraction of the oriented height that is buried: burial depth / oriented height."""
-    return burial_depth(vertices_obj, T_obj2floor) / oriented_height(vertices_obj, T_obj2floor)
 
 
 class BurialErrors(NamedTuple):

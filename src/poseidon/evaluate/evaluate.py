@@ -11,11 +11,13 @@ from pathlib import Path
 
 import numpy as np
 
+from poseidon.aggregate.measures import oriented_height
+from poseidon.core.config import merge_conf
 from poseidon.core.io import read_json, write_json
 from poseidon.evaluate import bop as ev
 from poseidon.geometry.render import Renderer
 from poseidon.geometry.transforms import make_T
-from poseidon.inputs.cad import CadModel
+from poseidon.inputs.cad import CadModel, cad_for
 
 NAN_VSD = [float("nan")] * len(ev.VSD_TAU_FRACTIONS)
 
@@ -96,20 +98,28 @@ def score_final(scorer: PoseScorer, gt: dict, pose: dict) -> dict:
     return {**scorer.summary(per), "per_frame": per}
 
 
-def run_evaluate(
-    gt_json: Path,
-    pose_json: Path,
-    burial_json: Path,
-    hypotheses_json: Path,
-    cameras_json: Path,
-    cad: CadModel,
-    out_json: Path,
+default_conf = {"vsd": True}
+
+
+def run(
+    *,
+    gt: Path,
+    pose: Path,
+    burial: Path,
+    hypotheses: Path,
+    cameras: Path,
+    metrics: Path,
+    cad: dict | CadModel,
     conf: dict | None = None,
 ) -> dict:
-    """The evaluate stage: write ``metrics.json`` for one labelled object."""
-    conf = {"vsd": True, **(conf or {})}
-    gt, pose, burial = read_json(gt_json), read_json(pose_json), read_json(burial_json)
-    hyps, cams = read_json(hypotheses_json), read_json(cameras_json)
+    """The evaluate stage: the object's monocular ``hypotheses``, final ``pose`` and
+    ``burial`` scored against its labels (``gt``: gt.json) into ``metrics`` (metrics.json);
+    returns its content."""
+    conf = merge_conf(default_conf, conf, "evaluate")
+    cad = cad_for(cad)
+    out_json = metrics
+    gt, pose, burial = read_json(gt), read_json(pose), read_json(burial)
+    hyps, cams = read_json(hypotheses), read_json(cameras)
     K = np.asarray(gt["K"], dtype=float)
     any_cam = next(iter(cams.get("frames", {}).values()), {})
     width = int(gt.get("width") or any_cam.get("width") or round(2 * K[0, 2]))
@@ -127,7 +137,7 @@ def run_evaluate(
     if gt_depth is not None and burial.get("status") == "ok":
         gt_height = gt.get("oriented_height_m")
         if gt_height is None and "T_obj2floor" in gt:
-            gt_height = ev.oriented_height(scorer.pts, np.asarray(gt["T_obj2floor"]))
+            gt_height = oriented_height(scorer.pts, np.asarray(gt["T_obj2floor"]))
         errs = ev.burial_errors(
             burial["burial_depth_m"], gt_depth, burial["oriented_height_m"], gt_height or np.nan
         )

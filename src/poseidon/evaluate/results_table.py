@@ -8,6 +8,7 @@ per-object recalls of metrics.json suffice. Burial errors are means over objects
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -117,7 +118,7 @@ def _multiview(table: pd.DataFrame, backends: pd.Series, objects: str) -> dict:
     }
 
 
-def table2(table: pd.DataFrame, backends: pd.Series | None = None) -> pd.DataFrame:
+def table_2(table: pd.DataFrame, backends: pd.Series | None = None) -> pd.DataFrame:
     """The dive's Table 2: rows monocular (FoundPose top-1), multiview over all objects and
     multiview over the objects not flagged ``low_confidence`` (where ``table`` has the flag;
     objects without an estimate count as flagged), pooled recalls and mean burial errors
@@ -246,25 +247,35 @@ def histogram_2d(table: pd.DataFrame, out: Path, title: str = "") -> Path:
     return Path(out)
 
 
-def run_results_table(
-    metrics: Mapping[str, Path],
-    burial_csv: Path,
-    outputs: Mapping[str, Path],
+def run(
+    *,
+    object_metrics: list[str],
+    table: Path,
+    metrics: Path,
+    table2: Path,
+    table2_md: Path,
+    hist: Path,
+    hist2d: Path,
+    labelled: Mapping[str, str],
     title: str = "",
 ) -> pd.DataFrame:
-    """The results_table stage: write ``outputs`` metrics (metrics.csv), table2 (csv),
-    table2_md, hist (Figure 12) and hist2d (Figure 13). The dive table's ``low_confidence``
-    (an object missing from it counts as flagged) joins metrics.csv and splits Table 2."""
-    table = metrics_table({oid: read_json(p) for oid, p in metrics.items()})
-    dive = pd.read_csv(burial_csv, dtype={"object_id": str, "low_confidence": str})
+    """The results_table stage: the labelled objects' metrics.json (``object_metrics``, in
+    the order of ``labelled``'s object ids) into ``metrics`` (metrics.csv), the paper's Table 2
+    (``table2`` csv, ``table2_md``), ``hist`` (Figure 12) and ``hist2d`` (Figure 13). The dive
+    ``table``'s ``low_confidence`` (an object missing from it counts as flagged) joins
+    metrics.csv and splits Table 2. Returns Table 2."""
+    docs = dict(zip(labelled, object_metrics, strict=True))
+    scores = metrics_table({oid: read_json(p) for oid, p in docs.items()})
+    dive = pd.read_csv(table, dtype={"object_id": str, "low_confidence": str})
     if "low_confidence" in dive:
         ok = dict(zip(dive["object_id"], trusted(dive["low_confidence"]), strict=True))
-        table["low_confidence"] = [not ok.get(o, False) for o in table["object_id"]]
-    table.to_csv(outputs["metrics"], index=False, float_format=FLOAT_FORMAT)
-    labelled = dive[dive["object_id"].isin(table["object_id"])]
-    t2 = table2(table, labelled["backends"])
-    t2.to_csv(outputs["table2"], index=False, float_format=FLOAT_FORMAT)
-    Path(outputs["table2_md"]).write_text(table2_markdown(t2, title))
-    histograms(table, outputs["hist"], title)
-    histogram_2d(table, outputs["hist2d"], title)
+        scores["low_confidence"] = [not ok.get(o, False) for o in scores["object_id"]]
+    scores.to_csv(metrics, index=False, float_format=FLOAT_FORMAT)
+    rows = dive[dive["object_id"].isin(scores["object_id"])]
+    t2 = table_2(scores, rows["backends"])
+    t2.to_csv(table2, index=False, float_format=FLOAT_FORMAT)
+    Path(table2_md).write_text(table2_markdown(t2, title))
+    histograms(scores, hist, title)
+    histogram_2d(scores, hist2d, title)
+    print(t2.to_string(), file=sys.stderr)
     return t2

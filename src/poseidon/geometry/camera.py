@@ -1,4 +1,5 @@
-"""Camera models a dive may name in dive.yaml's ``camera`` (COLMAP's perspective models).
+"""Cameras: the pinhole projection every stage uses, and the camera models a dive may name in
+dive.yaml's ``camera`` (COLMAP's perspective models).
 
 Kept apart from pycolmap so that checking a dive (when the workflow's DAG is built) imports
 nothing heavy. Parameters follow COLMAP's order; pixel coordinates follow OpenCV (the centre
@@ -6,6 +7,20 @@ of the first pixel is 0, 0).
 """
 
 from __future__ import annotations
+
+import numpy as np
+
+
+def project(points_cam: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pixels (N, 2) and depths z (N,) of camera-frame points (N, 3) through the pinhole ``K``
+    (OpenCV); points at or behind the camera get non-finite pixels, without a warning."""
+    p = np.asarray(points_cam, dtype=float).reshape(-1, 3)
+    K = np.asarray(K, dtype=float)
+    z = p[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        uv = p[:, :2] / z[:, None] * np.diag(K)[:2] + K[:2, 2]
+    return uv, z
+
 
 CAMERA_MODELS = {
     "SIMPLE_PINHOLE": "f, cx, cy",

@@ -15,6 +15,7 @@ import math
 from collections.abc import Mapping
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from poseidon.geometry.transforms import make_T, rigid_error
 
@@ -89,10 +90,9 @@ def load_symmetries(entry: Mapping) -> dict:
 
 
 def axis_angle_matrix(axis, angle: float) -> np.ndarray:
-    """3x3 rotation by ``angle`` radians about the unit 3-vector ``axis`` (Rodrigues)."""
-    a = np.asarray(axis, dtype=float)
-    K = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
-    return np.eye(3) + math.sin(angle) * K + (1.0 - math.cos(angle)) * (K @ K)
+    """3x3 rotation by ``angle`` radians about ``axis`` (any length)."""
+    axis = np.asarray(axis, dtype=float)
+    return Rotation.from_rotvec(axis / np.linalg.norm(axis) * angle).as_matrix()
 
 
 def continuous_steps(max_step_rad: float | None = None, n_continuous: int = 36) -> int:

@@ -216,3 +216,14 @@ def resolve_cad_model(
         f"unknown CAD model '{value}': not a registry name (known: {known}) "
         f"nor a mesh file ({', '.join(MESH_SUFFIXES)})"
     )
+
+
+def cad_for(ref: dict | CadModel) -> CadModel:
+    """The CAD model of ``ref`` (``cad_model``, ``cad_path``, optional ``registry``: what the
+    rules pass): its registry entry, or the bare mesh it names; a CadModel as it is."""
+    if isinstance(ref, CadModel):
+        return ref
+    registry = load_registry(ref.get("registry"))
+    if ref["cad_model"] in registry:
+        return registry[ref["cad_model"]]
+    return model_from_mesh(ref["cad_path"])

@@ -1,8 +1,10 @@
-"""Input functions of the segment rule: the object's backend decides what the rule reads.
+"""Input functions the rules call when the DAG is built (workflow/rules/common.smk uses them).
 
-A backend's ``requires`` becomes the rule's inputs, so the DAG follows the backend: the
-geometric backend waits for the dense cloud, the others do not. The settings are checked when
-the DAG is built, so missing weights stop the run before any job starts.
+``SegmentRule``: the object's segment backend decides what the segment rule reads; a backend's
+``requires`` becomes the rule's inputs, so the DAG follows the backend (the geometric backend
+waits for the dense cloud, the others do not). ``TemplateRule``: one template set per CAD model
+of the configured dives, keyed by the settings. Both check their backend when the DAG is built,
+so missing weights stop the run before any job starts.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ from pathlib import Path
 
 from poseidon.inputs.cad import DEFAULT_PROMPT, load_registry
 from poseidon.inputs.models import MissingModelError
+from poseidon.pose.templates import make_conf, make_extractor, template_key
 from poseidon.segment.segment import backend_class, load_segmenter, object_conf
 
 
@@ -67,7 +70,7 @@ class SegmentRule:
             files["dense"] = f"{folder}/dense.ply"
             files["dense_report"] = f"{folder}/dense.json"
         if "masks" in requires:
-            files["masks"] = [str(p) for p in self.dives[w.dive].objects[w.object].masks]
+            files["dive_masks"] = [str(p) for p in self.dives[w.dive].objects[w.object].masks]
         return files
 
     def prompt(self, w) -> str | None:
@@ -78,3 +81,55 @@ class SegmentRule:
             self._prompts = {name: m.prompt for name, m in load_registry(self.registry).items()}
         cad_model = self.dives[w.dive].objects[w.object].cad_model
         return self._prompts.get(cad_model, DEFAULT_PROMPT)
+
+
+class TemplateRule:
+    """Input functions of the templates and coarse_pose rules: one template set per CAD model
+    of the configured dives, at ``<results>/templates/<model>/<key>``.
+
+    Keys are computed once, when the DAG is built; so are the backend's checks (missing
+    weights stop the run before any job starts, unless the set is already there).
+    """
+
+    def __init__(self, section: Mapping, results: str, dives: Mapping):
+        self.section = make_conf(section)
+        self.results = results
+        self.dives = dives
+        self.meshes: dict[str, str] = {}
+        for dive in dives.values():
+            for obj in dive.objects.values():
+                mesh = str(obj.cad_path)
+                if self.meshes.setdefault(obj.cad_model, mesh) != mesh:
+                    raise ValueError(
+                        f"CAD model name '{obj.cad_model}' stands for two meshes, "
+                        f"{self.meshes[obj.cad_model]} and {mesh}; rename one of the files"
+                    )
+        self.keys = {m: template_key(self.section, p) for m, p in self.meshes.items()}
+        missing = [m for m in self.meshes if not (Path(self._path(m)) / "templates.json").exists()]
+        if missing:
+            make_extractor(self.section).check()
+
+    def _path(self, model: str) -> str:
+        return f"{self.results}/templates/{model}/{self.keys[model]}"
+
+    def mesh(self, w) -> str:
+        """The mesh of the template set's CAD model (``{model}`` wildcard)."""
+        return self.meshes[w.model]
+
+    def folder(self, w) -> str:
+        """The template set of the object's CAD model (``{dive}``, ``{object}`` wildcards)."""
+        return self._path(self.dives[w.dive].objects[w.object].cad_model)
+
+
+def backend_config_errors(config: Mapping) -> list[str]:
+    """What is wrong in the backend blocks of the config (``segment.<backend>``,
+    ``templates.<backend>``, ``dense.<backend>``), checked against each backend's declared
+    options: a new backend needs no schema entry of its own."""
+    from poseidon.pose.features import BACKENDS as FEATURES
+    from poseidon.reconstruct.dense import BACKENDS as DENSE
+    from poseidon.segment.segment import BACKENDS as SEGMENT
+
+    errors = []
+    for backends, section in ((SEGMENT, "segment"), (FEATURES, "templates"), (DENSE, "dense")):
+        errors += backends.conf_errors(config.get(section) or {})
+    return errors

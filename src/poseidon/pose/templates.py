@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import sys
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -23,11 +24,13 @@ from typing import TextIO
 import cv2
 import numpy as np
 
+from poseidon.core.config import merge_conf
 from poseidon.core.io import read_json, write_json
-from poseidon.geometry.render import Light, Renderer
 from poseidon.inputs.cad import CadModel, load_registry, model_from_mesh
+from poseidon.pose.crops import patch_centres_px, patch_points
 from poseidon.pose.features import BACKENDS, PATCH_SIZE, FeatureExtractor, load_extractor
 from poseidon.pose.retrieval import Pca, TfIdf, build_tfidf, fit_pca, fit_vocabulary
+from poseidon.pose.viewsphere import Template, render_templates
 
 TEMPLATES_VERSION = "1"
 """Bumped when renders or files change meaning, so older sets are rebuilt, not reused."""
@@ -55,29 +58,17 @@ default_conf = {
     "seed": 0,
 }
 
-# Directional lights in the camera frame (direction of travel): one along the optical axis
-# and three oblique ones, so that no face of the untextured model is left flat.
-LIGHTS = (
-    Light(kind="directional", direction=(0.0, 0.0, 1.0), intensity=1.6),
-    Light(kind="directional", direction=(0.6, 0.5, 1.0), intensity=0.8),
-    Light(kind="directional", direction=(-0.6, 0.5, 1.0), intensity=0.8),
-    Light(kind="directional", direction=(0.0, -0.7, 1.0), intensity=0.5),
-)
-AMBIENT = 0.1
 _DEPTH_UNIT_M = 1e-3
 """Depth PNGs are uint16 millimetres."""
 _MAX_FIT_SAMPLES = 100_000
 
 
 def make_conf(conf: Mapping | None = None) -> dict:
-    """``default_conf`` updated by ``conf``; unknown keys are refused."""
+    """``default_conf`` updated by ``conf``; unknown keys are refused (each backend's block is
+    checked by the backend itself)."""
     conf = dict(conf or {})
-    unknown = sorted(set(conf) - set(default_conf) - set(BACKENDS))
-    if unknown:
-        raise ValueError(
-            f"templates: unknown option(s) {', '.join(unknown)} (known: {', '.join(default_conf)})"
-        )
-    out = {**default_conf, **conf}
+    blocks = {name: conf.pop(name) for name in list(conf) if name in BACKENDS}
+    out = {**merge_conf(default_conf, conf, "templates"), **blocks}
     if out["crop_size"] % PATCH_SIZE:
         raise ValueError(f"templates: crop_size must be a multiple of {PATCH_SIZE}")
     return out
@@ -114,189 +105,6 @@ def template_key(conf: Mapping, mesh_path: str | Path) -> str:
     """Short hash naming the folder of the template set of ``conf`` for this mesh."""
     blob = json.dumps(key_params(conf, mesh_path), sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:12]
-
-
-def viewsphere(n: int) -> np.ndarray:
-    """(n, 3) unit vectors, evenly spread on the sphere (Fibonacci lattice, z from 1 to -1)."""
-    i = np.arange(n) + 0.5
-    z = 1.0 - 2.0 * i / n
-    phi = np.pi * (3.0 - np.sqrt(5.0)) * i
-    r = np.sqrt(1.0 - z**2)
-    return np.column_stack([r * np.cos(phi), r * np.sin(phi), z])
-
-
-def look_at(direction: np.ndarray, distance: float) -> np.ndarray:
-    """T_obj2cam of a camera at ``distance * direction`` looking at the object's origin.
-
-    The image's up (-y) follows the object's +z where it can (+x when looking along z).
-    """
-    d = np.asarray(direction, float) / np.linalg.norm(direction)
-    z = -d
-    up = np.array([0.0, 0.0, 1.0]) if abs(d[2]) < 0.99 else np.array([1.0, 0.0, 0.0])
-    x = np.cross(z, up)
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    T = np.eye(4)
-    T[:3, :3] = np.stack([x, y, z])
-    T[:3, 3] = [0.0, 0.0, distance]
-    return T
-
-
-def rot_z(angle: float) -> np.ndarray:
-    c, s = np.cos(angle), np.sin(angle)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def _rotation_to_z(d: np.ndarray) -> np.ndarray:
-    """Smallest rotation taking unit vector ``d`` to +z."""
-    z = np.array([0.0, 0.0, 1.0])
-    axis = np.cross(d, z)
-    s, c = np.linalg.norm(axis), float(d @ z)
-    if s < 1e-12:
-        return np.eye(3)
-    k = axis / s
-    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + s * kx + (1 - c) * kx @ kx
-
-
-def crop_camera(rays: np.ndarray, size: int, rel_pad: float) -> tuple[np.ndarray, np.ndarray]:
-    """(K_crop, R_cam2crop) of the virtual camera that frames rays (N, 3) in a square crop.
-
-    The crop camera shares the centre of the camera the rays are in and is rotated to look
-    through the centre of their box; its focal length fits the box, grown by ``rel_pad`` of
-    its larger side on each side, into ``size`` pixels, centred.
-    """
-    rays = np.asarray(rays, float)
-    xy = rays[:, :2] / rays[:, 2:3]
-    centre = (xy.min(axis=0) + xy.max(axis=0)) / 2.0
-    d = np.array([centre[0], centre[1], 1.0])
-    R = _rotation_to_z(d / np.linalg.norm(d))
-    r = rays @ R.T
-    xy = r[:, :2] / r[:, 2:3]
-    lo, hi = xy.min(axis=0), xy.max(axis=0)
-    side = float(np.max(hi - lo)) * (1.0 + 2.0 * rel_pad)
-    f = size / max(side, 1e-9)
-    c = (size - 1) / 2.0 - f * (lo + hi) / 2.0
-    K = np.array([[f, 0.0, c[0]], [0.0, f, c[1]], [0.0, 0.0, 1.0]])
-    return K, R
-
-
-def pixel_rays(points_px: np.ndarray, K: np.ndarray) -> np.ndarray:
-    """Camera-frame rays (N, 3) through pixels (N, 2) of intrinsics K."""
-    pts = np.asarray(points_px, float).reshape(-1, 2)
-    return np.column_stack([pts, np.ones(len(pts))]) @ np.linalg.inv(K).T
-
-
-def outline_pixels(mask: np.ndarray) -> np.ndarray:
-    """(N, 2) pixel coordinates (x, y) of the outer pixel corners of a mask's outline."""
-    contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-    if not contours:
-        return np.zeros((0, 2))
-    pts = np.concatenate([c.reshape(-1, 2) for c in contours]).astype(float)
-    # Pixel (x, y) covers [x - 0.5, x + 0.5]: take the corners, so the box is the mask's.
-    offsets = np.array([[-0.5, -0.5], [0.5, -0.5], [0.5, 0.5], [-0.5, 0.5]])
-    return (pts[:, None, :] + offsets[None]).reshape(-1, 2)
-
-
-def crop_homography(K: np.ndarray, K_crop: np.ndarray, R_cam2crop: np.ndarray) -> np.ndarray:
-    """3x3 homography from the camera's pixels to the crop's (a pure rotation between them)."""
-    return K_crop @ R_cam2crop @ np.linalg.inv(K)
-
-
-def warp_to_crop(image: np.ndarray, H: np.ndarray, size: int, nearest: bool = False):
-    """``image`` seen by the crop camera (H from :func:`crop_homography`).
-
-    Downscaling more than 1.5x blurs first, since warpPerspective has no area filter.
-    """
-    scale = np.sqrt(abs(np.linalg.det(H[:2, :2] / H[2, 2])))
-    src = image
-    if not nearest and scale < 1 / 1.5:
-        src = cv2.GaussianBlur(image, (0, 0), 0.5 / scale)
-    flags = cv2.INTER_NEAREST if nearest else cv2.INTER_LINEAR
-    return cv2.warpPerspective(src, H, (size, size), flags=flags, borderMode=cv2.BORDER_CONSTANT)
-
-
-def patch_valid(mask: np.ndarray) -> np.ndarray:
-    """(G, G) bool: patches whose four central pixels are all on the object."""
-    g = mask.shape[0] // PATCH_SIZE
-    c = PATCH_SIZE // 2
-    m = mask[: g * PATCH_SIZE, : g * PATCH_SIZE].reshape(g, PATCH_SIZE, g, PATCH_SIZE)
-    return m[:, c - 1 : c + 1, :, c - 1 : c + 1].all(axis=(1, 3))
-
-
-def patch_centres_px(size: int) -> np.ndarray:
-    """(G, G, 2) pixel coordinates (x, y) of the patch centres of a crop."""
-    c = PATCH_SIZE * np.arange(size // PATCH_SIZE) + (PATCH_SIZE - 1) / 2.0
-    y, x = np.meshgrid(c, c, indexing="ij")
-    return np.stack([x, y], axis=-1)
-
-
-def patch_points(
-    depth: np.ndarray, mask: np.ndarray, K: np.ndarray, T_obj2cam: np.ndarray, max_step: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """Object-frame 3D points (G, G, 3) of the patch centres and which ones are valid.
-
-    A patch is valid when its four central pixels are on the object and their depths differ
-    by less than ``max_step`` meters (no depth edge through the centre).
-    """
-    g = depth.shape[0] // PATCH_SIZE
-    c = PATCH_SIZE // 2
-    d = depth[: g * PATCH_SIZE, : g * PATCH_SIZE].reshape(g, PATCH_SIZE, g, PATCH_SIZE)
-    d = d[:, c - 1 : c + 1, :, c - 1 : c + 1].reshape(g, 2, g, 2).transpose(0, 2, 1, 3)
-    d = d.reshape(g, g, 4)
-    valid = patch_valid(mask) & (np.ptp(d, axis=-1) < max_step) & (d.min(axis=-1) > 0)
-    uv = patch_centres_px(depth.shape[0]).reshape(-1, 2)
-    pts_cam = pixel_rays(uv, K) * d.mean(axis=-1).reshape(-1, 1)
-    R, t = T_obj2cam[:3, :3], T_obj2cam[:3, 3]
-    return ((pts_cam - t) @ R).reshape(g, g, 3), valid
-
-
-@dataclass
-class Template:
-    """One rendered template: crop RGB (S, S, 3) uint8, z-depth (S, S) m, mask, camera."""
-
-    index: int
-    viewpoint: int
-    inplane: int
-    rgb: np.ndarray
-    depth: np.ndarray
-    mask: np.ndarray
-    K: np.ndarray
-    T_obj2cam: np.ndarray
-
-
-def render_templates(cad: CadModel, conf: Mapping, renderer: Renderer | None = None):
-    """Yield the :class:`Template` s of ``conf`` (see ``default_conf``) one at a time."""
-    conf = make_conf(conf)
-    size = conf["crop_size"]
-    mesh = cad.load_mesh()
-    radius = 0.5 * cad.diameter_bop_m
-    distance = conf["distance_diameters"] * cad.diameter_bop_m
-    # A first, mask-only render frames the bounding sphere with 10% to spare; its outline
-    # gives the box of every in-plane rotation of that viewpoint.
-    f0 = 0.5 * size / (1.1 * np.tan(np.arcsin(min(radius / distance, 0.99))))
-    K0 = np.array([[f0, 0, (size - 1) / 2], [0, f0, (size - 1) / 2], [0, 0, 1.0]])
-    own = renderer is None
-    r = Renderer(size, size) if own else renderer
-    try:
-        index = 0
-        for v, direction in enumerate(viewsphere(conf["n_viewpoints"])):
-            T_base = look_at(direction, distance)
-            out = r.render([mesh], [T_base], K0, color=False)
-            rays = pixel_rays(outline_pixels(out.masks[0]), K0)
-            for k in range(conf["n_inplane"]):
-                R_roll = rot_z(2.0 * np.pi * k / conf["n_inplane"])
-                K, R_crop = crop_camera(rays @ R_roll.T, size, conf["crop_rel_pad"])
-                T = np.eye(4)
-                T[:3, :3] = R_crop @ R_roll
-                T = T @ T_base
-                o = r.render([mesh], [T], K, lights=LIGHTS, ambient=AMBIENT)
-                mask = o.masks[0] & (o.depth > 0)
-                yield Template(index, v, k, o.color, o.depth, mask, K, T)
-                index += 1
-    finally:
-        if own:
-            r.close()
 
 
 @dataclass
@@ -486,39 +294,8 @@ def ensure_templates(cad: CadModel, conf: Mapping, root: str | Path) -> tuple[Pa
     return build_templates(cad, conf, folder), True
 
 
-class TemplateRule:
-    """Input functions of the templates and coarse_pose rules: one template set per CAD model
-    of the configured dives, at ``<results>/templates/<model>/<key>``.
-
-    Keys are computed once, when the DAG is built; so are the backend's checks (missing
-    weights stop the run before any job starts, unless the set is already there).
-    """
-
-    def __init__(self, section: Mapping, results: str, dives: Mapping):
-        self.section = make_conf(section)
-        self.results = results
-        self.dives = dives
-        self.meshes: dict[str, str] = {}
-        for dive in dives.values():
-            for obj in dive.objects.values():
-                mesh = str(obj.cad_path)
-                if self.meshes.setdefault(obj.cad_model, mesh) != mesh:
-                    raise ValueError(
-                        f"CAD model name '{obj.cad_model}' stands for two meshes, "
-                        f"{self.meshes[obj.cad_model]} and {mesh}; rename one of the files"
-                    )
-        self.keys = {m: template_key(self.section, p) for m, p in self.meshes.items()}
-        missing = [m for m in self.meshes if not (Path(self._path(m)) / "templates.json").exists()]
-        if missing:
-            make_extractor(self.section).check()
-
-    def _path(self, model: str) -> str:
-        return f"{self.results}/templates/{model}/{self.keys[model]}"
-
-    def mesh(self, w) -> str:
-        """The mesh of the template set's CAD model (``{model}`` wildcard)."""
-        return self.meshes[w.model]
-
-    def folder(self, w) -> str:
-        """The template set of the object's CAD model (``{dive}``, ``{object}`` wildcards)."""
-        return self._path(self.dives[w.dive].objects[w.object].cad_model)
+def run(*, mesh: Path, templates: Path, model: str, conf: Mapping, registry: str | None = None):
+    """The templates stage: the template set of CAD model ``model`` (its ``mesh``; the
+    registry entry of that name where it is this mesh) into ``templates``; returns it."""
+    cad = cad_model(model, mesh, registry)
+    return build_templates(cad, conf, templates, log=sys.stderr)

@@ -8,6 +8,7 @@ Laplacian; a frame far below the clip's median (``blur_ratio``) is skipped and c
 from __future__ import annotations
 
 import shutil
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -15,7 +16,10 @@ import cv2
 import numpy as np
 import pandas as pd
 
-DEFAULT_CONF = {"frame_step_s": 1.5, "blur_ratio": 0.25, "jpeg_quality": 95}
+from poseidon.core.config import merge_conf
+from poseidon.core.io import read_json, write_json
+
+default_conf = {"frame_step_s": 1.5, "blur_ratio": 0.25, "jpeg_quality": 95}
 
 
 @dataclass
@@ -87,7 +91,7 @@ def nav_at(nav_csv: Path | None, frames: list[Frame]) -> list[dict]:
 
 def extract_frames(manifest: dict, out_dir: Path, conf: dict | None = None) -> dict:
     """Write the sharp frames of one object to ``out_dir``; return the frames report."""
-    conf = {**DEFAULT_CONF, **(conf or {})}
+    conf = merge_conf(default_conf, conf, "frames")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     if manifest["source"] == "frames":
@@ -136,3 +140,14 @@ def extract_frames(manifest: dict, out_dir: Path, conf: dict | None = None) -> d
         "frames": kept,
         "blurred": blurred,
     }
+
+
+def run(*, manifest: Path, images: Path, report: Path, conf: dict | None = None) -> Path:
+    """The frames stage: the sharp frames of the object of ``manifest`` (input.json) into
+    ``images``, what was kept and dropped into ``report`` (frames.json)."""
+    result = extract_frames(read_json(manifest), images, conf)
+    print(
+        f"kept {result['n_kept']} of {result['n_read']} frames, {result['n_blurred']} blurred",
+        file=sys.stderr,
+    )
+    return write_json(report, result)

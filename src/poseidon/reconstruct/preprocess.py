@@ -13,7 +13,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-DEFAULT_CONF = {
+from poseidon.core.config import merge_conf
+from poseidon.core.io import write_json
+
+default_conf = {
     "inpaint_radius": 3,
     "mask_dilate_px": 2,
     "detect_overlay": True,
@@ -42,7 +45,7 @@ def apply_crop(image: np.ndarray, crop: list[int] | None) -> np.ndarray:
 
 def detect_overlay(images: list[np.ndarray], conf: dict | None = None) -> tuple[np.ndarray, dict]:
     """Boolean mask of a burned-in overlay, and what was found (see module docstring)."""
-    conf = {**DEFAULT_CONF, **(conf or {})}
+    conf = merge_conf(default_conf, conf, "preprocess")
     step = max(1, len(images) // conf["detect_max_frames"])
     grey = np.stack([cv2.cvtColor(im, cv2.COLOR_BGR2GRAY) for im in images[::step]]).astype(
         np.float32
@@ -114,7 +117,7 @@ def preprocess_images(
     conf: dict | None = None,
 ) -> tuple[dict, np.ndarray]:
     """Crop and inpaint every frame of ``in_dir`` into ``out_dir``; return report and mask."""
-    conf = {**DEFAULT_CONF, **(conf or {})}
+    conf = merge_conf(default_conf, conf, "preprocess")
     paths = sorted(p for p in Path(in_dir).iterdir() if p.suffix.lower() in {".jpg", ".png"})
     if not paths:
         raise ValueError(f"{in_dir}: no frames to preprocess")
@@ -143,3 +146,23 @@ def preprocess_images(
         out = inpaint(im, mask, conf["inpaint_radius"], conf["mask_dilate_px"])
         cv2.imwrite(str(out_dir / f"{p.stem}.png"), out)
     return report, mask
+
+
+def run(
+    *,
+    raw: Path,
+    dive_overlay: list[str],
+    images: Path,
+    report: Path,
+    overlay: Path,
+    crop: list[int] | None = None,
+    conf: dict | None = None,
+) -> Path:
+    """The preprocess stage: the frames of ``raw`` cropped and inpainted into ``images``; the
+    overlay used (the dive's ``dive_overlay``, if it names one, else detected) to ``overlay``
+    and what was done to ``report`` (preprocess.json)."""
+    given = Path(dive_overlay[0]) if dive_overlay else None
+    result, mask = preprocess_images(raw, images, given, crop, conf)
+    if not cv2.imwrite(str(overlay), mask.astype(np.uint8) * 255):
+        raise OSError(f"{overlay}: cannot write the overlay mask")
+    return write_json(report, result)

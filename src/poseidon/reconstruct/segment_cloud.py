@@ -1,4 +1,4 @@
-"""Point clouds: PLY files, projection into the cameras, and the segment_cloud stage (paper 3.7).
+"""The segment_cloud stage (paper 3.7): object and floor points of the dense cloud, by the masks.
 
 segment_cloud keeps a dense point as object where it lands inside at least ``min_ratio`` of
 the masks of the cameras that see it (the paper's rule, 1/2), drops statistical outliers of
@@ -10,6 +10,7 @@ the object's mask without being part of it).
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -17,7 +18,10 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
+from poseidon.core.config import merge_conf
 from poseidon.core.io import read_json, upstream_status, write_json
+from poseidon.core.ply import read_ply, write_ply
+from poseidon.geometry.camera import project
 
 default_conf = {
     "min_ratio": 0.5,
@@ -28,112 +32,6 @@ default_conf = {
     "outlier_std_ratio": 2.0,
     "num_threads": 1,
 }
-
-_PLY_TYPES = {
-    "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1",
-    "short": "i2", "int16": "i2", "ushort": "u2", "uint16": "u2",
-    "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
-    "float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
-}  # fmt: skip
-
-
-@dataclass
-class PointCloud:
-    """(N, 3) points, optional (N, 3) uint8 RGB colours and (N, 3) unit normals."""
-
-    points: np.ndarray
-    colors: np.ndarray | None = None
-    normals: np.ndarray | None = None
-
-    def __len__(self) -> int:
-        return len(self.points)
-
-    def subset(self, keep: np.ndarray) -> PointCloud:
-        return PointCloud(
-            self.points[keep],
-            None if self.colors is None else self.colors[keep],
-            None if self.normals is None else self.normals[keep],
-        )
-
-
-def write_ply(path: str | Path, cloud: PointCloud, comments: list[str] | tuple = ()) -> Path:
-    """Binary little-endian PLY: x y z (float32), nx ny nz, red green blue where present."""
-    fields = [("x", "f4"), ("y", "f4"), ("z", "f4")]
-    if cloud.normals is not None:
-        fields += [("nx", "f4"), ("ny", "f4"), ("nz", "f4")]
-    if cloud.colors is not None:
-        fields += [("red", "u1"), ("green", "u1"), ("blue", "u1")]
-    data = np.empty(len(cloud), dtype=[(n, "<" + t) for n, t in fields])
-    for i, axis in enumerate("xyz"):
-        data[axis] = cloud.points[:, i]
-        if cloud.normals is not None:
-            data["n" + axis] = cloud.normals[:, i]
-    if cloud.colors is not None:
-        for i, c in enumerate(("red", "green", "blue")):
-            data[c] = cloud.colors[:, i]
-    names = {"f4": "float", "u1": "uchar"}
-    header = ["ply", "format binary_little_endian 1.0"]
-    header += [f"comment {c}" for c in comments]
-    header += [f"element vertex {len(cloud)}"]
-    header += [f"property {names[t]} {n}" for n, t in fields]
-    header += ["end_header"]
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    with open(tmp, "wb") as fh:
-        fh.write(("\n".join(header) + "\n").encode("ascii"))
-        fh.write(data.tobytes())
-    tmp.replace(path)
-    return path
-
-
-def read_ply(path: str | Path) -> PointCloud:
-    """Vertices of a PLY point cloud (ascii or binary little-endian; other elements ignored
-    only after the vertices)."""
-    path = Path(path)
-    with open(path, "rb") as fh:
-        if fh.readline().strip() != b"ply":
-            raise ValueError(f"{path}: not a PLY file")
-        fmt, n, props, element = None, 0, [], None
-        while True:
-            line = fh.readline()
-            if not line:
-                raise ValueError(f"{path}: PLY header has no end_header")
-            words = line.decode("ascii", "replace").split()
-            if not words or words[0] == "comment":
-                continue
-            if words[0] == "end_header":
-                break
-            if words[0] == "format":
-                fmt = words[1]
-            elif words[0] == "element":
-                element = words[1]
-                if element == "vertex":
-                    n = int(words[2])
-            elif words[0] == "property" and element == "vertex":
-                if words[1] == "list":
-                    raise ValueError(f"{path}: list properties on vertices are not supported")
-                props.append((words[2], _PLY_TYPES[words[1]]))
-        if fmt == "binary_little_endian":
-            dtype = np.dtype([(name, "<" + t) for name, t in props])
-            data = np.frombuffer(fh.read(n * dtype.itemsize), dtype=dtype, count=n)
-        elif fmt == "ascii":
-            rows = np.loadtxt(fh, max_rows=n, ndmin=2)
-            data = {name: rows[:, i] for i, (name, _) in enumerate(props)}
-        else:
-            raise ValueError(f"{path}: PLY format {fmt!r} is not supported")
-    names = [p[0] for p in props]
-
-    def stack(keys, dtype):
-        if not all(k in names for k in keys):
-            return None
-        return np.stack([np.asarray(data[k]) for k in keys], axis=1).astype(dtype)
-
-    return PointCloud(
-        stack(("x", "y", "z"), np.float64),
-        stack(("red", "green", "blue"), np.uint8),
-        stack(("nx", "ny", "nz"), np.float32),
-    )
 
 
 @dataclass
@@ -150,10 +48,7 @@ class View:
         R, c = self.T_cam2world[:3, :3], self.T_cam2world[:3, 3]
         # einsum, not @: BLAS threads on a 3-wide product crawl on a busy shared CPU.
         cam = np.einsum("nj,jk->nk", np.asarray(points, dtype=float) - c, R)
-        z = cam[:, 2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            uv = cam[:, :2] / z[:, None] * np.diag(self.K)[:2] + self.K[:2, 2]
-        return uv, z
+        return project(cam, self.K)
 
     def pixels(self, points: np.ndarray):
         """Nearest pixel (column, row), depth, and whether the point is in front and inside."""
@@ -300,35 +195,43 @@ def load_masks(masks_json: str | Path, masks_dir: str | Path, stems) -> dict[str
     return masks
 
 
-def main(
-    conf: dict,
-    dense_ply: Path,
-    dense_json: Path,
-    cameras_json: Path,
-    masks_json: Path,
+def run(
+    *,
+    cloud: Path,
+    dense: Path,
+    cameras: Path,
+    masks: Path,
     masks_dir: Path,
-    object_ply: Path,
-    floor_ply: Path,
-    report_json: Path,
+    object: Path,
+    floor: Path,
+    report: Path,
+    conf: dict | None = None,
+    threads: int | None = None,
 ) -> Path:
-    """Split ``dense_ply`` into object and floor clouds by the masks; returns ``report_json``.
+    """The segment_cloud stage: split the dense ``cloud`` (with its ``dense`` report) into the
+    ``object`` and ``floor`` clouds by the masks (``masks``: masks.json, next to ``masks_dir``)
+    of the ``cameras``; writes ``report`` (cloud_segmentation.json) and returns it.
 
     With no mask of a registered frame (or an upstream failure) the object cloud is empty,
     every point is floor, and the report's ``status`` says why.
     """
-    conf = {**default_conf, **(conf or {})}
-    cloud = read_ply(dense_ply)
-    views = load_views(cameras_json)
+    conf = merge_conf(default_conf, conf, "segment_cloud")
+    if threads:
+        conf["num_threads"] = threads
+    masks_json = masks
+    cloud = read_ply(cloud)
+    views = load_views(cameras)
     masks = load_masks(masks_json, masks_dir, views)
-    status = upstream_status(read_json(cameras_json), read_json(dense_json), read_json(masks_json))
+    status = upstream_status(read_json(cameras), read_json(dense), read_json(masks_json))
     if status == "ok" and not masks:
         status = f"segment_cloud: {masks_json} has no mask of a registered frame"
     if status == "ok":
         obj, counts = segment_cloud(cloud.points, views, masks, conf)
     else:
         obj, counts = np.zeros(len(cloud), bool), {"n_points": len(cloud), "n_object": 0}
-    write_ply(object_ply, cloud.subset(obj), ["segment_cloud: object"])
-    write_ply(floor_ply, cloud.subset(~obj), ["segment_cloud: floor"])
+    write_ply(object, cloud.subset(obj), ["segment_cloud: object"])
+    write_ply(floor, cloud.subset(~obj), ["segment_cloud: floor"])
     params = {k: conf[k] for k in default_conf if k != "num_threads"}
-    report = {"stage": "segment_cloud", "status": status, **counts, "params": params}
-    return write_json(report_json, report)
+    result = {"stage": "segment_cloud", "status": status, **counts, "params": params}
+    print(result, file=sys.stderr)
+    return write_json(report, result)

@@ -24,6 +24,7 @@ import cv2
 import numpy as np
 import pycolmap
 
+from poseidon.core.config import merge_conf
 from poseidon.core.io import write_json
 from poseidon.geometry.camera import camera_error
 from poseidon.geometry.transforms import invert
@@ -329,21 +330,25 @@ def cameras_report(rec: pycolmap.Reconstruction, names: list[str]) -> dict:
     }
 
 
-def main(
-    conf: dict,
-    image_dir: Path,
-    output_dir: Path,
-    report_json: Path,
+def run(
+    *,
+    images: Path,
+    model: Path,
+    report: Path,
+    conf: dict | None = None,
+    threads: int | None = None,
     camera: dict | None = None,
     crop: list[int] | None = None,
 ) -> Path:
-    """Reconstruct the frames of ``image_dir`` into ``output_dir`` (COLMAP model and
-    database.db) and write ``report_json`` (sfm.json); ``camera``/``crop`` are dive.yaml's.
-    Returns ``output_dir``. COLMAP logs to stderr (file descriptor 2). A clip COLMAP cannot
+    """The sfm stage: reconstruct the frames of ``images`` into ``model`` (COLMAP model and
+    database.db) and write ``report`` (sfm.json); ``camera``/``crop`` are dive.yaml's.
+    Returns ``report``. COLMAP logs to stderr (file descriptor 2). A clip COLMAP cannot
     reconstruct gets an sfm.json with no frames and a ``status`` saying why, which the
     object's later stages pass on: one such object never stops the dive."""
-    conf = {**default_conf, **(conf or {})}
-    image_dir, output_dir = Path(image_dir), Path(output_dir)
+    conf = merge_conf(default_conf, conf, "sfm")
+    if threads:
+        conf["num_threads"] = threads
+    image_dir, output_dir = Path(images), Path(model)
     known = known_camera(camera, crop)
     if output_dir.exists():
         shutil.rmtree(output_dir)
@@ -351,12 +356,11 @@ def main(
     names = sorted(p.name for p in image_dir.iterdir()) if image_dir.is_dir() else []
     try:
         names = list_images(image_dir)
-        report = reconstruct(conf, image_dir, output_dir, names, known)
+        result = reconstruct(conf, image_dir, output_dir, names, known)
     except SfmError as exc:
         print(f"sfm failed: {exc}", file=sys.stderr)
-        report = failed_report(names, f"sfm: {exc}")
-    write_json(report_json, report)
-    return output_dir
+        result = failed_report(names, f"sfm: {exc}")
+    return write_json(report, result)
 
 
 def failed_report(names: list[str], status: str) -> dict:

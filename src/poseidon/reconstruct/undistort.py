@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 import pycolmap
 
+from poseidon.core.config import merge_conf
 from poseidon.core.io import read_json, upstream_status, write_json
 from poseidon.reconstruct.sfm import IMAGE_SUFFIXES, camera_dict, cameras_report, colmap_camera
 
@@ -117,21 +118,27 @@ def _link_frames(image_dir: Path, out_images: Path, names: list[str]) -> None:
 
 
 def run(
-    sfm_dir: Path,
-    sfm_json: Path,
-    image_dir: Path,
-    out_images: Path,
-    out_model: Path,
-    cameras_json: Path,
+    *,
+    model: Path,
+    report: Path,
+    images: Path,
+    undistorted: Path,
+    sparse: Path,
+    cameras: Path,
     conf: dict | None = None,
+    threads: int | None = None,
 ) -> Path:
-    """Undistort the frames of ``image_dir`` and the model of ``sfm_dir``; write the pinhole
-    model to ``out_model``, the frames to ``out_images`` and ``cameras_json``. Returns
-    ``cameras_json``. An sfm failure is passed on: cameras.json has no frames and the same
-    status, and the frames are kept as they are (for the QA pictures that say why)."""
-    conf = {**default_conf, **(conf or {})}
-    report = read_json(sfm_json)
-    out_images, out_model = Path(out_images), Path(out_model)
+    """The undistort stage: the frames of ``images`` and the sfm ``model`` (with its
+    ``report``, sfm.json) through a pinhole camera; writes the frames to ``undistorted``, the
+    pinhole model to ``sparse`` and ``cameras`` (cameras.json), which it returns. An sfm
+    failure is passed on: cameras.json has no frames and the same status, and the frames are
+    kept as they are (for the QA pictures that say why)."""
+    conf = merge_conf(default_conf, conf, "undistort")
+    if threads:
+        conf["num_threads"] = threads
+    sfm_dir, image_dir, cameras_json = Path(model), Path(images), Path(cameras)
+    report = read_json(report)
+    out_images, out_model = Path(undistorted), Path(sparse)
     for folder in (out_images, out_model):
         if folder.exists():
             shutil.rmtree(folder)

@@ -8,29 +8,18 @@ hull and ``masks.json`` are the stage's, not the backend's (see ``poseidon.segme
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import ClassVar
 
 import numpy as np
 
+from poseidon.core.registry import Backend
 from poseidon.inputs.cad import DEFAULT_PROMPT
 
 INPUTS = ("prompt", "masks", "cameras", "dense")
 """What a backend may require beyond the frames (fields of :class:`SegmentInputs`)."""
 SUFFIXES = {".png", ".jpg", ".jpeg"}
-
-
-def deep_merge(base: Mapping, update: Mapping) -> dict:
-    """``base`` with ``update`` merged in, mappings key by key (neither is changed)."""
-    out = dict(base)
-    for key, value in update.items():
-        if isinstance(value, Mapping) and isinstance(out.get(key), Mapping):
-            out[key] = deep_merge(out[key], value)
-        else:
-            out[key] = value
-    return out
 
 
 @dataclass
@@ -90,17 +79,14 @@ class SegmentInputs:
         )
 
 
-class Segmenter(ABC):
-    """A segmentation backend, named by ``name`` in the config and configured by ``conf``.
-
-    ``default_conf`` lists every key a backend takes; an unknown key is an error, so that a
-    misspelt setting in the config never goes unnoticed. ``requires`` names the inputs beyond
+class Segmenter(Backend, ABC):
+    """A segmentation backend, named by ``name`` in the config and configured by ``conf``
+    (its ``default_conf`` lists every key it takes). ``requires`` names the inputs beyond
     the frames; the workflow adds the matching files (and so the DAG edges) from it.
     ``info`` is what a run found worth recording (written to masks.json).
     """
 
-    name: ClassVar[str]
-    default_conf: ClassVar[dict] = {}
+    stage: ClassVar[str] = "segment"
     requires: ClassVar[tuple[str, ...]] = ()
 
     def __init_subclass__(cls, **kwargs):
@@ -108,18 +94,6 @@ class Segmenter(ABC):
         unknown = set(cls.requires) - set(INPUTS)
         if unknown:
             raise TypeError(f"{cls.__name__}.requires: {sorted(unknown)} not among {INPUTS}")
-
-    def __init__(self, conf: dict | None = None):
-        conf = dict(conf or {})
-        unknown = sorted(set(conf) - set(self.default_conf))
-        if unknown:
-            known = ", ".join(sorted(self.default_conf)) or "none"
-            raise ValueError(
-                f"segment backend '{self.name}': unknown setting(s) {', '.join(unknown)} "
-                f"(known: {known})"
-            )
-        self.conf = deep_merge(self.default_conf, conf)
-        self.info: dict = {}
 
     def check(self, inputs: SegmentInputs | None = None) -> None:
         """Raise before any heavy work if the backend cannot run: a required input is not

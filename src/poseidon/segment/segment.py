@@ -1,17 +1,13 @@
 """The segment stage (paper 3.6): one object mask per frame, from a backend picked by name.
 
 Each backend is a :class:`~poseidon.segment.base.Segmenter` subclass in its own module of
-this package (``grounded_sam``, ``provided``, ``geometric``), found by its ``name``: a new
-backend is a new file. :func:`main` runs one, takes the convex hull of every mask, and writes
+``poseidon.segment.backends`` with its entry in ``BACKENDS``: a new backend is a new file and
+a line. :func:`segment_frames` runs one, takes the convex hull of every mask, and writes
 ``masks/<stem>.png`` (0/255) and ``masks.json``; frames without a mask are listed, with why.
 """
 
 from __future__ import annotations
 
-import functools
-import importlib
-import inspect
-import pkgutil
 import sys
 import time
 from collections.abc import Mapping
@@ -20,56 +16,34 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from poseidon.core.config import deep_merge
 from poseidon.core.io import read_json, upstream_status, write_json
-from poseidon.segment.base import INPUTS, FrameMask, Segmenter, SegmentInputs, deep_merge
+from poseidon.core.registry import Backends
+from poseidon.segment.base import FrameMask, Segmenter, SegmentInputs
 from poseidon.segment.hull import box_of, convex_hull
+from poseidon.segment.sheet import masks_sheet
 
-__all__ = [
-    "INPUTS",
-    "FrameMask",
-    "SegmentInputs",
-    "Segmenter",
-    "backend_class",
-    "backends",
-    "load_segmenter",
-    "main",
-    "object_conf",
-]
+BACKENDS = Backends(
+    "segment",
+    {
+        "grounded_sam": "poseidon.segment.backends.grounded_sam:GroundedSam",
+        "provided": "poseidon.segment.backends.provided:Provided",
+        "geometric": "poseidon.segment.backends.geometric:Geometric",
+    },
+)
 
-DEFAULT_CONF = {"backend": "geometric", "hull": True, "overrides": {}}
+default_conf = {"backend": "geometric", "hull": True, "overrides": {}}
 """Stage settings besides each backend's own block (``segment.<backend>`` in the config)."""
 
 
-@functools.cache
-def backends() -> dict[str, type[Segmenter]]:
-    """Every backend of this package by name."""
-    found = {}
-    from poseidon.segment import backends as package
-
-    for info in pkgutil.iter_modules(package.__path__):
-        module = importlib.import_module(f"{package.__name__}.{info.name}")
-        for value in vars(module).values():
-            if (
-                isinstance(value, type)
-                and issubclass(value, Segmenter)
-                and not inspect.isabstract(value)
-                and value.__module__ == module.__name__
-            ):
-                found[value.name] = value
-    return found
-
-
 def backend_class(name: str) -> type[Segmenter]:
-    """The backend called ``name``; ValueError listing the known ones otherwise."""
-    known = backends()
-    if name not in known:
-        raise ValueError(f"unknown segment backend '{name}' (known: {', '.join(sorted(known))})")
-    return known[name]
+    """The backend called ``name``; ValueError naming the known ones otherwise."""
+    return BACKENDS.get(name)
 
 
 def load_segmenter(name: str, conf: Mapping | None = None) -> Segmenter:
     """An instance of backend ``name`` configured by ``conf`` (its block of the config)."""
-    return backend_class(name)(dict(conf or {}))
+    return BACKENDS.make(name, conf)
 
 
 def object_conf(section: Mapping, dive: str, obj: str) -> dict:
@@ -79,7 +53,7 @@ def object_conf(section: Mapping, dive: str, obj: str) -> dict:
     (key: the dive's name) and for an object (key ``<dive>/<object>``), merged in that order.
     Only the chosen backend's block is kept, so that changing another's settings reruns nothing.
     """
-    conf = deep_merge(DEFAULT_CONF, section)
+    conf = deep_merge(default_conf, section)
     overrides = conf.pop("overrides") or {}
     for key in (dive, f"{dive}/{obj}"):
         conf = deep_merge(conf, overrides.get(key) or {})
@@ -99,7 +73,7 @@ def upstream_inputs_status(inputs: SegmentInputs) -> str:
     return upstream_status(*docs)
 
 
-def main(conf: Mapping, inputs: SegmentInputs, masks_dir: Path, report: Path) -> Path:
+def segment_frames(conf: Mapping, inputs: SegmentInputs, masks_dir: Path, report: Path) -> Path:
     """Segment every frame of ``inputs`` as ``conf`` (see :func:`object_conf`) says.
 
     Writes ``masks_dir/<stem>.png`` for each frame with a mask and ``report`` (masks.json):
@@ -168,3 +142,34 @@ def main(conf: Mapping, inputs: SegmentInputs, masks_dir: Path, report: Path) ->
             "missing": missing,
         },
     )
+
+
+def run(
+    *,
+    images: Path,
+    masks: Path,
+    report: Path,
+    qa: Path,
+    conf: Mapping,
+    cameras: Path | None = None,
+    dense: Path | None = None,
+    dense_report: Path | None = None,
+    dive_masks: list[str] = (),
+    prompt: str | None = None,
+    crop: list[int] | None = None,
+) -> Path:
+    """The segment stage: masks of the (undistorted) frames of ``images`` into ``masks``,
+    masks.json to ``report`` (returned) and the QA sheet to ``qa``. ``conf`` is the object's
+    (see :func:`object_conf`); the other inputs are what its backend requires."""
+    inputs = SegmentInputs.from_files(
+        images,
+        prompt=prompt,
+        masks=dive_masks,
+        crop=crop,
+        cameras=cameras,
+        dense=dense,
+        dense_report=dense_report,
+    )
+    segment_frames(conf, inputs, masks, report)
+    masks_sheet(inputs.images, read_json(report), masks, qa)
+    return Path(report)

@@ -7,6 +7,7 @@ says why, their numbers are empty. ``results/summary.csv`` joins the tables of a
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -230,28 +231,55 @@ def to_geodataframe(table: pd.DataFrame) -> gpd.GeoDataFrame:
     return gpd.GeoDataFrame(table.copy(), geometry=geometry, crs="EPSG:4326")
 
 
-def run_dive_table(
-    report_json: Path,
-    files: Mapping[str, Mapping[str, str]],
-    out_csv: Path,
-    out_gpkg: Path,
-    out_regions: Path,
+def object_files(
+    objects: list[str],
+    labelled: Mapping[str, str],
+    burial: list[str],
+    masks: list[str],
+    hypotheses: list[str],
+    cameras: list[str],
+    uncertainty: list[str] = (),
+) -> dict[str, dict[str, str]]:
+    """Each object's stage files, from the rule's lists (in the order of ``objects``) and
+    its labels (``labelled``: object id -> gt.json)."""
+    files = {
+        oid: {"burial": b, "masks": m, "hypotheses": h, "cameras": c}
+        for oid, b, m, h, c in zip(objects, burial, masks, hypotheses, cameras, strict=True)
+    }
+    for oid, path in zip(objects, uncertainty, strict=False):
+        files[oid]["uncertainty"] = path
+    for oid, path in labelled.items():
+        files[oid]["gt"] = path
+    return files
+
+
+def run(
+    *,
+    report: Path,
+    burial: list[str],
+    masks: list[str],
+    hypotheses: list[str],
+    cameras: list[str],
+    table: Path,
+    gpkg: Path,
+    regions: Path,
+    objects: list[str],
+    labelled: Mapping[str, str],
+    gt: list[str] = (),
+    uncertainty: list[str] = (),
     conf: dict | None = None,
 ) -> pd.DataFrame:
-    """The dive_table stage: write burial.csv, burial.gpkg (layer "burial") and regions.csv."""
-    report = read_json(report_json)
-    table = dive_table(report, files, conf)
-    table.to_csv(out_csv, index=False, float_format=FLOAT_FORMAT)
-    gdf = to_geodataframe(table)
-    Path(out_gpkg).unlink(missing_ok=True)
-    gdf.to_file(out_gpkg, layer="burial", driver="GPKG")
-    dive_regions(table, report, conf).to_csv(out_regions, index=False, float_format=FLOAT_FORMAT)
-    return table
-
-
-def run_summary(tables: list[Path], out_csv: Path) -> pd.DataFrame:
-    """results/summary.csv: the burial tables of all dives, one after the other."""
-    frames = [read_table(p) for p in tables]
-    summary = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=COLUMNS)
-    summary.to_csv(out_csv, index=False, float_format=FLOAT_FORMAT)
-    return summary
+    """The dive_table stage: every object's row (``report``: the dive's input_report.json;
+    the stage files as lists in the order of ``objects``) into ``table`` (burial.csv),
+    ``gpkg`` (burial.gpkg, layer "burial") and ``regions`` (regions.csv); returns the table.
+    ``gt`` lists the labels the rule reads (``labelled`` maps them to their objects)."""
+    dive = read_json(report)
+    files = object_files(objects, labelled, burial, masks, hypotheses, cameras, uncertainty)
+    rows = dive_table(dive, files, conf)
+    rows.to_csv(table, index=False, float_format=FLOAT_FORMAT)
+    Path(gpkg).unlink(missing_ok=True)
+    to_geodataframe(rows).to_file(gpkg, layer="burial", driver="GPKG")
+    dive_regions(rows, dive, conf).to_csv(regions, index=False, float_format=FLOAT_FORMAT)
+    n_ok = int((rows["status"] == "ok").sum())
+    print(f"{len(rows)} objects, {n_ok} with a burial depth", file=sys.stderr)
+    return rows

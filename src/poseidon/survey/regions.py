@@ -16,24 +16,12 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-EARTH_RADIUS_M = 6_371_008.8
-"""Mean Earth radius (IUGG)."""
+from poseidon.geometry.geo import EARTH_RADIUS_M, haversine_m, unit_vectors
+
 REFERENCE_RATES_CM_YR = (0.07, 0.07, 0.10, 0.10, 0.14, 0.14, 0.59)
 """Sediment accumulation rates of seven San Pedro Basin cores (Alexander and Lee 2009), as
 quoted in the paper's section 5.1."""
 COMPASS = ("north", "north-east", "east", "south-east", "south", "south-west", "west", "north-west")
-
-
-def _unit_vectors(lat: np.ndarray, lon: np.ndarray) -> np.ndarray:
-    la, lo = np.radians(lat), np.radians(lon)
-    return np.column_stack([np.cos(la) * np.cos(lo), np.cos(la) * np.sin(lo), np.sin(la)])
-
-
-def haversine_m(lat1, lon1, lat2, lon2) -> np.ndarray:
-    """Great-circle distance in meters between points given in degrees (broadcasts)."""
-    la1, lo1, la2, lo2 = (np.radians(np.asarray(v, dtype=float)) for v in (lat1, lon1, lat2, lon2))
-    h = np.sin((la2 - la1) / 2) ** 2 + np.cos(la1) * np.cos(la2) * np.sin((lo2 - lo1) / 2) ** 2
-    return 2 * EARTH_RADIUS_M * np.arcsin(np.sqrt(np.clip(h, 0.0, 1.0)))
 
 
 def group_by_proximity(lat, lon, distance_m: float) -> np.ndarray:
@@ -48,7 +36,7 @@ def group_by_proximity(lat, lon, distance_m: float) -> np.ndarray:
     ok = np.flatnonzero(np.isfinite(lat) & np.isfinite(lon))
     if len(ok) == 0:
         return labels
-    xyz = _unit_vectors(lat[ok], lon[ok])
+    xyz = unit_vectors(lat[ok], lon[ok])
     chord = 2 * np.sin(min(distance_m / EARTH_RADIUS_M, np.pi) / 2)
     pairs = cKDTree(xyz).query_pairs(chord * (1 + 1e-9), output_type="ndarray")
     graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), (len(ok), len(ok)))

@@ -8,7 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-EARTH_RADIUS_M = 6_371_000.0
+from poseidon.geometry.geo import EARTH_RADIUS_M
+
 CLUSTERS = {
     "centre": (33.6150, -118.4250),
     "east": (33.6110, -118.4090),

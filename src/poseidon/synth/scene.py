@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
-from poseidon.evaluate.bop import burial_depth, burial_ratio, oriented_height
+from poseidon.aggregate.measures import burial_depth, burial_ratio, oriented_height
 from poseidon.geometry.render import Light
 from poseidon.geometry.transforms import make_T
 from poseidon.inputs.cad import CadModel

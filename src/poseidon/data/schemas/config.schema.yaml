@@ -63,41 +63,16 @@ properties:
     description: Dense point cloud (paper 3.7); one backend, its own options below it.
     type: object
     properties:
-      backend: {enum: [auto, patchmatch, cpu]}
+      backend:
+        description: auto, or a backend of poseidon.reconstruct.dense (checked when the DAG is built).
+        type: string
+        minLength: 1
       cpu:
+        description: Options of the cpu backend, checked against its default_conf.
         type: object
-        properties:
-          max_image_size: {type: integer, minimum: 64}
-          pair_angle_deg: {type: number, exclusiveMinimum: 0}
-          min_angle_deg: {type: number, minimum: 0}
-          max_angle_deg: {type: number, exclusiveMinimum: 0}
-          pairs_per_view: {type: integer, minimum: 1}
-          min_shared_points: {type: integer, minimum: 1}
-          block_size: {type: integer, minimum: 1}
-          uniqueness_ratio: {type: integer, minimum: 0}
-          speckle_window: {type: integer, minimum: 0}
-          disparity_margin: {type: number, minimum: 0}
-          max_disparities: {type: integer, minimum: 16}
-          max_rectified_growth: {type: number, minimum: 1}
-          consistency_views: {type: integer, minimum: 1}
-          min_consistent: {type: integer, minimum: 1}
-          depth_tol: {type: number, exclusiveMinimum: 0}
-          pixel_step: {type: integer, minimum: 1}
-          clahe_clip: {type: number, minimum: 0}
-        additionalProperties: false
       patchmatch:
+        description: Options of the patchmatch backend, checked against its default_conf.
         type: object
-        properties:
-          max_image_size: {type: integer, minimum: 64}
-          window_radius: {type: integer, minimum: 1}
-          num_iterations: {type: integer, minimum: 1}
-          geom_consistency: {type: boolean}
-          filter_min_ncc: {type: number}
-          fusion_min_num_pixels: {type: integer, minimum: 1}
-          fusion_max_reproj_error: {type: number, exclusiveMinimum: 0}
-          fusion_max_depth_error: {type: number, exclusiveMinimum: 0}
-          fusion_max_normal_error: {type: number, exclusiveMinimum: 0}
-        additionalProperties: false
     additionalProperties: false
   segment_cloud:
     description: Object and floor points of the dense cloud, by the masks (paper 3.7).
@@ -115,7 +90,7 @@ properties:
     type: object
     properties:
       backend:
-        description: A backend of poseidon.segment (grounded_sam, geometric, provided).
+        description: A backend of poseidon.segment (checked when the DAG is built).
         type: string
         minLength: 1
       hull: {type: boolean}
@@ -124,45 +99,21 @@ properties:
         type: object
         additionalProperties: {type: object}
       grounded_sam:
+        description: Options of the grounded_sam backend, checked against its default_conf.
         type: object
-        properties:
-          models:
-            type: object
-            properties:
-              grounding_dino: {type: string, minLength: 1}
-              sam: {type: string, minLength: 1}
-            additionalProperties: false
-          models_dir: {type: string, minLength: 1}
-          prompt: {type: [string, "null"], minLength: 1}
-          box_threshold: {type: number, minimum: 0, maximum: 1}
-          text_threshold: {type: number, minimum: 0, maximum: 1}
-          device: {type: string, minLength: 1}
-          batch_size: {type: integer, minimum: 1}
-        additionalProperties: false
       geometric:
+        description: Options of the geometric backend, checked against its default_conf.
         type: object
-        properties:
-          plane_threshold: {type: number, exclusiveMinimum: 0}
-          floor_radius: {type: number, exclusiveMinimum: 0}
-          min_height: {type: number, exclusiveMinimum: 0}
-          noise_factor: {type: number, minimum: 0}
-          link: {type: number, exclusiveMinimum: 0}
-          density_radius: {type: number, exclusiveMinimum: 0}
-          min_density: {type: number, minimum: 0}
-          search_radius: {type: number, exclusiveMinimum: 0}
-          min_points: {type: integer, minimum: 1}
-          view_window: {type: number, exclusiveMinimum: 0, maximum: 1}
-          ransac_iterations: {type: integer, minimum: 1}
-          max_points: {type: integer, minimum: 100}
-          seed: {type: integer, minimum: 0}
-        additionalProperties: false
       provided: {type: object, additionalProperties: false}
     additionalProperties: false
   templates:
     description: FoundPose template onboarding, once per CAD model (paper 3.8).
     type: object
     properties:
-      backend: {enum: [dinov2, silhouette]}
+      backend:
+        description: A backend of poseidon.pose.features (checked when the DAG is built).
+        type: string
+        minLength: 1
       dinov2:
         type: object
         properties:
@@ -177,15 +128,8 @@ properties:
           batch_size: {type: integer, minimum: 1}
         additionalProperties: false
       silhouette:
+        description: Options of the silhouette backend, checked against its default_conf.
         type: object
-        properties:
-          n_rays: {type: integer, minimum: 2, multipleOf: 2}
-          n_bins: {type: integer, minimum: 2}
-          w_rays: {type: number, minimum: 0}
-          w_position: {type: number, minimum: 0}
-          w_edges: {type: number, minimum: 0}
-          edge_margin_px: {type: integer, minimum: 0}
-        additionalProperties: false
       n_viewpoints: {type: integer, minimum: 1}
       n_inplane: {type: integer, minimum: 1}
       crop_size: {type: integer, minimum: 28, multipleOf: 14}

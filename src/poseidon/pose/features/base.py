@@ -8,36 +8,23 @@ never knows which backend produced them.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Mapping
+from typing import ClassVar
 
 import numpy as np
+
+from poseidon.core.registry import Backend
 
 PATCH_SIZE = 14
 """Side in pixels of one patch (DINOv2's ViT-*/14 token); crops are multiples of it."""
 
 
-class FeatureExtractor(ABC):
-    """Dense patch descriptors of square RGB crops.
+class FeatureExtractor(Backend, ABC):
+    """Dense patch descriptors of square RGB crops; ``default_conf`` holds every option of
+    the backend (the config's ``templates.<backend>`` block)."""
 
-    ``default_conf`` holds every option of the backend; ``conf`` is it updated by the user's
-    values (unknown keys are refused so a typo is not silently ignored).
-    """
-
-    name: str = ""
-    default_conf: Mapping = {}
-    key_exclude: tuple[str, ...] = ()
+    stage: ClassVar[str] = "templates"
+    key_exclude: ClassVar[tuple[str, ...]] = ()
     """Options that do not change the descriptors (device, batch size): not in the key."""
-
-    def __init__(self, conf: Mapping | None = None):
-        conf = dict(conf or {})
-        unknown = sorted(set(conf) - set(self.default_conf))
-        if unknown:
-            known = ", ".join(sorted(self.default_conf)) or "none"
-            raise ValueError(
-                f"feature backend '{self.name}': unknown option(s) {', '.join(unknown)} "
-                f"(known: {known})"
-            )
-        self.conf = {**self.default_conf, **conf}
 
     @property
     @abstractmethod

@@ -10,7 +10,8 @@ from typing import ClassVar
 import numpy as np
 import pycolmap
 
-from poseidon.reconstruct.segment_cloud import PointCloud
+from poseidon.core.ply import PointCloud
+from poseidon.core.registry import Backend
 from poseidon.reconstruct.sfm import to_opencv
 
 
@@ -71,20 +72,12 @@ def load_sparse(sfm_dir: str | Path) -> SparseModel:
     return SparseModel(views, xyz)
 
 
-class DenseBackend(ABC):
+class DenseBackend(Backend, ABC):
     """A multi-view stereo method: from the sfm model and images to a dense cloud with colours
-    and normals, in the model's frame. Subclasses set ``name`` and ``default_conf``."""
+    and normals, in the model's frame. Subclasses set ``name`` and ``default_conf``; ``info``
+    is written to dense.json."""
 
-    name: ClassVar[str]
-    default_conf: ClassVar[dict] = {}
-
-    def __init__(self, conf: dict | None = None):
-        unknown = sorted(set(conf or {}) - set(self.default_conf))
-        if unknown:
-            raise ValueError(f"dense.{self.name}: unknown option(s) {', '.join(unknown)}")
-        self.conf = {**self.default_conf, **(conf or {})}
-        self.info: dict = {}
-        """What a run found worth recording (written to dense.json)."""
+    stage: ClassVar[str] = "dense"
 
     @classmethod
     def unavailable(cls) -> str | None:

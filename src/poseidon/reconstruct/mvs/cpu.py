@@ -28,8 +28,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from poseidon.core.ply import PointCloud
 from poseidon.reconstruct.mvs.base import DenseBackend, SparseModel, SparseView, load_sparse
-from poseidon.reconstruct.segment_cloud import PointCloud
 
 
 def scaled_view(view: SparseView, scale: float) -> SparseView:

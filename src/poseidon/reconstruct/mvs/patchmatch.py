@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pycolmap
 
+from poseidon.core.ply import PointCloud, read_ply
 from poseidon.reconstruct.mvs.base import DenseBackend
-from poseidon.reconstruct.segment_cloud import PointCloud, read_ply
 
 
 class PatchMatch(DenseBackend):

@@ -18,8 +18,10 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from poseidon.core.io import read_json
+from poseidon.core.ply import read_ply
+from poseidon.geometry import camera
+from poseidon.geometry.plane import refit
 from poseidon.geometry.transforms import invert
-from poseidon.reconstruct.segment_cloud import read_ply
 from poseidon.segment.base import FrameMask, Segmenter, SegmentInputs
 from poseidon.segment.hull import box_of, points_hull_mask
 
@@ -48,11 +50,7 @@ def read_cameras(path: Path) -> dict[str, dict]:
 def project(points: np.ndarray, cam: dict) -> tuple[np.ndarray, np.ndarray]:
     """Pixel coordinates (N, 2) and depths (N,) of world points in camera ``cam``."""
     T = cam["T_world2cam"]
-    pc = points @ T[:3, :3].T + T[:3, 3]
-    z = pc[:, 2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        uv = (pc @ cam["K"].T)[:, :2] / z[:, None]
-    return uv, z
+    return camera.project(points @ T[:3, :3].T + T[:3, 3], cam["K"])
 
 
 def view_centre(points: np.ndarray, cams: list[dict], window: float) -> tuple[np.ndarray, float]:
@@ -111,11 +109,7 @@ def fit_plane(
             best, best_score = inliers, score
     if best.sum() < 3:
         raise ValueError("no floor plane found in the dense cloud")
-    for _ in range(2):
-        centroid = points[best].mean(axis=0)
-        n = np.linalg.svd(points[best] - centroid, full_matrices=False)[2][2]
-        best = np.abs((points - centroid) @ n) < threshold
-    return n, float(-n @ centroid), best
+    return refit(points, best, threshold, rounds=2)
 
 
 def components(points: np.ndarray, link: float) -> np.ndarray:
