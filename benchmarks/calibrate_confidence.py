@@ -1,11 +1,11 @@
-"""Fit the confidence score (poseidon.confidence) on synthetic dives, report it on others.
+"""Fit the confidence score (poseidon.aggregate.confidence) on synthetic dives, report it on others.
 
 Reads every labelled object's ``burial.json`` (its evidence) and ``metrics.json`` (its true
 burial error) under the ``results/`` of eval_workflow.py ``--work`` folders (with
 ``--with-no-icp`` also the ``no_icp/`` reruns there): one set to fit on, another (other seeds)
 to report on. Fits the score's non-negative weights by least squares of the predicted error on
-the true |error|, each shrunk towards its prior, poseidon.confidence's default (few objects
-fail, so the data alone cannot pin nine weights), then the flag threshold: the lowest
+the true |error|, each shrunk towards its prior, poseidon.aggregate.confidence's default (few
+objects fail, so the data alone cannot pin nine weights), then the flag threshold: the lowest
 predicted error among the fitted objects whose error exceeds ``--bad`` (10 cm), less
 ``--margin``, so that each is flagged.
 Prints and writes, for both sets: the recall of errors above ``--bad``, the share of flagged

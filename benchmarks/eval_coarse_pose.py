@@ -1,7 +1,7 @@
 """Monocular coarse pose on synthetic dives: BOP average recalls of the H hypotheses per frame.
 
 Every frame of every object is one instance, scored with the project's metrics
-(``poseidon.scoring``: VSD with the seafloor hiding the buried part, MSSD, MSPD, the labelled
+(``poseidon.evaluate.bop``: VSD with the seafloor hiding the buried part, MSSD, MSPD, the labelled
 K). Inputs are what coarse_pose would get with a perfect segmenter and SfM: the frames with the
 HUD inpainted as the preprocess stage does, the true visible masks and the true intrinsics.
 Top-1 is the first hypothesis; best-of-H the one of lowest MSSD. Prints per seed, the mean

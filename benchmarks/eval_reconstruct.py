@@ -45,8 +45,8 @@ from poseidon.geometry.render import Renderer
 from poseidon.geometry.transforms import apply, invert
 from poseidon.inputs.cad import load_registry
 from poseidon.reconstruct import dense, segment_cloud, sfm, undistort
+from poseidon.reconstruct.colmap_camera import colmap_camera
 from poseidon.reconstruct.preprocess import preprocess_images
-from poseidon.reconstruct.sfm import colmap_camera
 from poseidon.synth import build_scene, generate_dive, plan_dive
 
 TOL_M = 0.02

@@ -327,7 +327,17 @@ def main() -> None:
     summary = report(rows)
     print(json.dumps(summary, indent=1))
     out = args.json or args.work / f"{dive_name(args, 0).rsplit('-s', 1)[0]}.json"
-    write_json(out, {"rows": rows, **summary})
+    write_json(out, {"run": provenance(args), "rows": rows, **summary})
+
+
+def provenance(args) -> dict:
+    """How the figures were made: the command's arguments, the commit, the date."""
+    commit = subprocess.run(
+        ["git", "describe", "--always", "--dirty"], cwd=REPO, capture_output=True, text=True
+    ).stdout.strip()
+    argv = {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()}
+    return {"script": "benchmarks/eval_workflow.py", "args": argv, "commit": commit,
+            "date": time.strftime("%Y-%m-%d")}  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -320,7 +320,7 @@ burial:
   # burial_depth_interval_m is the depth -+ interval_z sigma (1.645: 90 %), sigma from that
   # spread and the predicted error below.
   interval_z: 1.645
-  # Confidence (poseidon.confidence): the predicted error (m) is the sum of these weights
+  # Confidence (poseidon.aggregate.confidence): the predicted error (m) is the sum of these weights
   # times their terms; an object whose predicted error exceeds threshold_m is flagged
   # low_confidence, and its confidence 1 / (1 + (error / threshold_m)^2) is below 0.5.
   # Fitted by benchmarks/calibrate_confidence.py on 8 synthetic objects (hard seeds 5-6,

@@ -52,3 +52,26 @@ def write_dive(root: Path, name: str = "d1", objects=("obj_a", "obj_b"), frames:
 @pytest.fixture
 def dive_dir(tmp_path: Path) -> Path:
     return write_dive(tmp_path / "dive1")
+
+
+def sfm_undistort(out: Path, images: Path, camera: dict | None = None, threads: int = 2) -> Path:
+    """sfm and undistort of ``images`` into ``out`` as the workflow lays them out (sfm/,
+    sfm.json, undistorted/images, undistorted/sparse, cameras.json); returns ``out``."""
+    from poseidon.reconstruct import sfm, undistort
+
+    sfm.run(
+        conf={"num_threads": threads},
+        images=images,
+        model=out / "sfm",
+        report=out / "sfm.json",
+        camera=camera,
+    )
+    undistort.run(
+        model=out / "sfm",
+        report=out / "sfm.json",
+        images=images,
+        undistorted=out / "undistorted" / "images",
+        sparse=out / "undistorted" / "sparse",
+        cameras=out / "cameras.json",
+    )
+    return out

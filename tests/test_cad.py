@@ -236,7 +236,7 @@ def test_resolve_rejects_millimetre_mesh(registry, tmp_path):
         resolve_cad_model("mm.ply", registry, tmp_path)
 
 
-# ---- poseidon.symmetry ---------------------------------------------------------------
+# ---- poseidon.geometry.symmetry ---------------------------------------------------------------
 
 
 def test_load_symmetries_validates_and_normalises():

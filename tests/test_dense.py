@@ -11,15 +11,17 @@ import pycolmap
 import pytest
 from scipy.spatial import cKDTree
 
+from conftest import sfm_undistort
 from poseidon.core.io import read_json
 from poseidon.core.ply import read_ply
 from poseidon.geometry.align import align_cameras, apply_sim3
 from poseidon.geometry.render import Renderer
 from poseidon.geometry.transforms import invert
 from poseidon.inputs.cad import load_registry
-from poseidon.reconstruct import dense, sfm, undistort
+from poseidon.reconstruct import dense
 from poseidon.reconstruct.mvs.base import SparseModel, SparseView
-from poseidon.reconstruct.mvs.cpu import CpuMvs, Rectified, merge_depths
+from poseidon.reconstruct.mvs.cpu import CpuMvs, merge_depths, pair_depth
+from poseidon.reconstruct.mvs.rectify import Rectified
 from poseidon.reconstruct.preprocess import preprocess_images
 from poseidon.reconstruct.segment_cloud import depth_points, load_views, surface_distance
 from poseidon.synth import build_scene, generate_dive, plan_dive
@@ -110,7 +112,7 @@ def test_wide_angle_pair_with_corner_rays_facing_away_is_cropped_and_matched(tex
         rows.append(q[:, :2] / q[:, 2:])
     np.testing.assert_allclose(rows[0][:, 1], rows[1][:, 1], atol=1e-6)
     conf = CpuMvs.default_conf
-    depth = dense.cpu_mvs.pair_depth(
+    depth = pair_depth(
         rect, plane_image(a, texture), plane_image(b, texture), xyz, conf
     )
     valid = depth > 0
@@ -158,9 +160,9 @@ def test_pair_depths_merge_by_majority_around_their_median():
 
 
 def test_backend_choice():
-    assert dense.pick_backend("cpu") is dense.CpuMvs
+    assert dense.pick_backend("cpu") is CpuMvs
     if not pycolmap.has_cuda:
-        assert dense.pick_backend("auto") is dense.CpuMvs
+        assert dense.pick_backend("auto") is CpuMvs
         with pytest.raises(RuntimeError, match="CUDA"):
             dense.pick_backend("patchmatch")
     with pytest.raises(ValueError, match="dense.backend"):
@@ -185,22 +187,8 @@ def reconstruction(tmp_path_factory):
     gt = read_json(obj / "gt.json")
     K = np.array(gt["K"])
     camera = {"model": "PINHOLE", "params": [K[0, 0], K[1, 1], K[0, 2], K[1, 2]]}
-    sfm.run(
-        conf={"num_threads": 2},
-        images=root / "images",
-        model=root / "sfm",
-        report=root / "sfm.json",
-        camera=camera,
-    )
+    sfm_undistort(root, root / "images", camera)
     und = root / "undistorted"
-    undistort.run(
-        model=root / "sfm",
-        report=root / "sfm.json",
-        images=root / "images",
-        undistorted=und / "images",
-        sparse=und / "sparse",
-        cameras=root / "cameras.json",
-    )
     conf = {"backend": "auto", "num_threads": 2}
     dense.run(
         conf=conf,

@@ -14,7 +14,7 @@ from poseidon.core.io import read_json
 from poseidon.core.ply import read_ply
 from poseidon.geometry.align import align_cameras, alignment_rms, sim3_matrix, umeyama
 from poseidon.geometry.transforms import invert, make_T, rotation_angle
-from poseidon.reconstruct import dense, segment_cloud, sfm, undistort
+from poseidon.reconstruct import colmap_camera, dense, segment_cloud, sfm, undistort
 from poseidon.reconstruct.preprocess import preprocess_images
 from poseidon.segment import segment
 from poseidon.synth import generate_dive
@@ -76,7 +76,7 @@ def test_unknown_intrinsics_recover_cameras_and_focal(clip, estimated):
     assert abs(s["focal"]) < 0.05, s  # the initial guess, 1.2 x 480 px, is 54 % off
     assert cameras["reprojection_error_px"] < 1.0
     # A distortion-free lens: what radial distortion sfm finds moves no pixel by a pixel.
-    camera = sfm.colmap_camera(cameras["camera"])
+    camera = colmap_camera.colmap_camera(cameras["camera"])
     assert camera.model.name == "RADIAL"
     assert undistort.lens_shift_px(camera) < 1.0, camera
     assert cameras["units"] == "unscaled" and cameras["n_points3D"] > 200
@@ -135,18 +135,17 @@ def test_matching_mode_and_camera_checks():
     assert sfm.matching_mode({**conf, "matching": "sequential"}, 5) == "sequential"
     with pytest.raises(ValueError, match="matching"):
         sfm.matching_mode({**conf, "matching": "vocab"}, 5)
-    assert sfm.known_camera(None) is None
-    assert sfm.known_camera({"model": "SIMPLE_PINHOLE", "params": [500, 320, 240]}, [20, 10, 0, 0])[
-        1
-    ] == [500.0, 300.5, 230.5]
+    assert colmap_camera.known_camera(None) is None
+    pinhole = {"model": "SIMPLE_PINHOLE", "params": [500, 320, 240]}
+    assert colmap_camera.known_camera(pinhole, [20, 10, 0, 0])[1] == [500.0, 300.5, 230.5]
     with pytest.raises(ValueError, match="takes 4 numbers"):
-        sfm.known_camera({"model": "PINHOLE", "params": [500, 320, 240]})
+        colmap_camera.known_camera({"model": "PINHOLE", "params": [500, 320, 240]})
     with pytest.raises(ValueError, match="takes 8 numbers"):
-        sfm.known_camera({"model": "OPENCV", "params": [1, 2, 3, 4]})
+        colmap_camera.known_camera({"model": "OPENCV", "params": [1, 2, 3, 4]})
     with pytest.raises(ValueError, match="camera.model"):
-        sfm.known_camera({"model": "KANNALA", "params": [1, 2, 3, 4]})
+        colmap_camera.known_camera({"model": "KANNALA", "params": [1, 2, 3, 4]})
     opencv = {"model": "OPENCV", "params": [500, 510, 320, 240, -0.2, 0.05, 0.001, 0.0]}
-    assert sfm.known_camera(opencv, [20, 10, 0, 0])[1] == [
+    assert colmap_camera.known_camera(opencv, [20, 10, 0, 0])[1] == [
         500.0, 510.0, 300.5, 230.5, -0.2, 0.05, 0.001, 0.0
     ]  # fmt: skip
 
@@ -187,16 +186,15 @@ def test_clip_without_overlap_fails_the_object_and_later_stages_pass_it_on(tmp_p
     )
     assert read_json(dense_json)["status"] == cams["status"]
     assert len(read_ply(tmp_path / "dense.ply")) == 0
-    masks_json = segment.main(
-        {"backend": "geometric"},
-        segment.SegmentInputs.from_files(
-            images,
-            cameras=tmp_path / "cameras.json",
-            dense=tmp_path / "dense.ply",
-            dense_report=dense_json,
-        ),
-        tmp_path / "masks",
-        tmp_path / "masks.json",
+    masks_json = segment.run(
+        conf={"backend": "geometric"},
+        images=images,
+        cameras=tmp_path / "cameras.json",
+        dense=tmp_path / "dense.ply",
+        dense_report=dense_json,
+        masks=tmp_path / "masks",
+        report=tmp_path / "masks.json",
+        qa=tmp_path / "masks.jpg",
     )
     masks = read_json(masks_json)
     assert masks["status"] == cams["status"] and masks["n_masks"] == 0

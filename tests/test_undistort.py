@@ -11,10 +11,11 @@ import numpy as np
 import pycolmap
 import pytest
 
+from conftest import sfm_undistort
 from poseidon.core.io import read_json
 from poseidon.geometry.render import Renderer
 from poseidon.inputs.cad import load_registry
-from poseidon.reconstruct import sfm, undistort
+from poseidon.reconstruct import colmap_camera, undistort
 from poseidon.reconstruct.preprocess import preprocess_images
 from poseidon.synth import build_scene, generate_dive, plan_dive
 from poseidon.synth.lens import Lens, LensWarp, draw_lens, monotonic_k2
@@ -66,21 +67,7 @@ def wide_clip(tmp_path_factory):
     dive = generate_dive(root / "dive", SEED, n_objects=1, n_frames=N_FRAMES, width=W, height=H)
     obj = next(p for p in dive.iterdir() if p.is_dir())
     preprocess_images(obj / "frames", root / "images", dive / "overlay.png")
-    sfm.run(
-        conf={"num_threads": 2},
-        images=root / "images",
-        model=root / "sfm",
-        report=root / "sfm.json",
-    )
-    und = root / "undistorted"
-    undistort.run(
-        model=root / "sfm",
-        report=root / "sfm.json",
-        images=root / "images",
-        undistorted=und / "images",
-        sparse=und / "sparse",
-        cameras=root / "cameras.json",
-    )
+    sfm_undistort(root, root / "images")
     return root, obj, read_json(obj / "gt.json")
 
 
@@ -89,24 +76,7 @@ def known_clip(wide_clip):
     """The same frames with the dive's known calibration (gt.json's lens, as dive.yaml's
     ``camera: {model: OPENCV, params: [...]}``): sfm holds it, undistort takes it out."""
     root, _, gt = wide_clip
-    out = root / "known"
-    sfm.run(
-        conf={"num_threads": 2},
-        images=root / "images",
-        model=out / "sfm",
-        report=out / "sfm.json",
-        camera=gt["camera"],
-    )
-    und = out / "undistorted"
-    undistort.run(
-        model=out / "sfm",
-        report=out / "sfm.json",
-        images=root / "images",
-        undistorted=und / "images",
-        sparse=und / "sparse",
-        cameras=out / "cameras.json",
-    )
-    return out
+    return sfm_undistort(root / "known", root / "images", gt["camera"])
 
 
 def ray_errors_px(camera: dict, gt: dict) -> np.ndarray:
@@ -117,7 +87,7 @@ def ray_errors_px(camera: dict, gt: dict) -> np.ndarray:
 
     u, v = np.meshgrid(np.arange(0, W, 4.0), np.arange(0, H, 4.0))
     uv = np.column_stack([u.ravel(), v.ravel()])
-    est = sfm.colmap_camera(camera).cam_from_img(uv + 0.5)
+    est = colmap_camera.colmap_camera(camera).cam_from_img(uv + 0.5)
     K, dist = np.array(gt["K"]), np.array(gt["camera"]["params"][4:])
     criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)
     true = cv2.undistortPoints(uv.reshape(-1, 1, 2), K, dist, criteria=criteria).reshape(-1, 2)
@@ -259,7 +229,7 @@ def test_a_lens_that_moves_no_pixel_keeps_its_frames(wide_clip, tmp_path):
     (tmp_path / "sfm").mkdir()
     rec.write(tmp_path / "sfm")
     report = read_json(root / "sfm.json")
-    report["camera"] = sfm.camera_dict(cam)
+    report["camera"] = colmap_camera.camera_dict(cam)
     shutil.copy(root / "sfm.json", tmp_path / "sfm.json")
     from poseidon.core.io import write_json
 

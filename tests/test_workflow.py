@@ -126,6 +126,7 @@ def test_bad_backend_settings_stop_the_dag_naming_the_key(tmp_path):
     cfg.write_text(yaml.safe_dump({"dives": [str(dive)], "results_dir": str(tmp_path), **bad}))
     cmd = [SNAKEMAKE, "-n", "--nolock", "--configfile", str(cfg)]
     proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=300)
+    out = proc.stdout + proc.stderr
     assert proc.returncode != 0
-    assert "dense.cpu: unknown setting 'block_sise'" in proc.stderr
-    assert "templates.silhouette.n_rays: expected int, got '16'" in proc.stderr
+    assert "dense.cpu: unknown setting 'block_sise'" in out
+    assert "templates.silhouette.n_rays: expected int, got '16'" in out

@@ -158,7 +158,7 @@ SURVEY_PRODUCTS = []
 
 
 def get_cad(wildcards):
-    """Where the object's CAD model is found (see poseidon.aggregate.cad_for)."""
+    """Where the object's CAD model is found (see poseidon.inputs.cad.cad_for)."""
     obj = get_object(wildcards)
     return {
         "cad_model": obj.cad_model,

@@ -2,7 +2,7 @@
 [0, 1] and a ``low_confidence`` flag (DESIGN.md, "Trust").
 
 The predicted error (m) is a weighted sum of non-negative terms, each a way the estimate fails
-(:mod:`poseidon.evidence`): the hypotheses disagree on the depth, ICP moved the depth away
+(:mod:`poseidon.aggregate.evidence`): the hypotheses disagree on the depth, ICP moved the depth away
 from the monocular poses, the scale is loose, the floor is rough or seen on one side only, the
 posed CAD does not explain the cloud, few hypotheses agree. The weights and the threshold are
 fitted on synthetic dives against the true error by benchmarks/calibrate_confidence.py;

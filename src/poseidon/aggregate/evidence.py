@@ -3,7 +3,7 @@
 Each measure looks at one way the estimate can fail: the frames' hypotheses disagree on the
 depth, ICP moved the object away from where the monocular poses put it, the floor around the
 object is sparse or rough, the scale is poorly pinned, or the posed CAD does not explain the
-object cloud. :mod:`poseidon.confidence` turns them into a score and a flag. Pure numpy.
+object cloud. :mod:`poseidon.aggregate.confidence` turns them into a score and a flag. Pure numpy.
 """
 
 from __future__ import annotations

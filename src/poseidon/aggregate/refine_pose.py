@@ -79,9 +79,9 @@ def run(
     (pose.json); returns its content. ``cad`` is the object's CAD model or its reference
     (:func:`poseidon.inputs.cad.cad_for`).
 
-    The ICP results that explain the cloud best are averaged (see
-    :func:`poseidon.icp.refine_poses`); the average of the monocular poses alone is kept as
-    ``T_obj2world_monocular``, and every scale inlier's poses, aligned to the final
+    The ICP results that explain the cloud best are averaged
+    (:func:`poseidon.aggregate.icp.refine_poses`); the average of the monocular poses alone is
+    kept as ``T_obj2world_monocular``, and every scale inlier's poses, aligned to the final
     rotation, under ``hypotheses`` (burial reads them for its evidence).
     """
     conf = merge_conf(default_conf, conf, "refine_pose")

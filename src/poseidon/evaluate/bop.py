@@ -219,7 +219,7 @@ def vsd_from_poses(
 ) -> list[float]:
     """VSD of a pose estimate, rendering the depth maps (one error per tau fraction).
 
-    ``renderer`` follows ``poseidon.render.Renderer`` (``render(meshes, poses, K)`` with
+    ``renderer`` follows ``poseidon.geometry.render.Renderer`` (``render(meshes, poses, K)`` with
     ``.depth`` z-depth in meters); None builds ``Renderer(width, height)``. ``mesh`` is a
     ``trimesh.Trimesh`` in meters, ``T_est`` / ``T_gt`` are 4x4 ``T_obj2cam`` (OpenCV).
     The test depth is the gt object plus, when ``T_floor2cam`` is given, a square of the

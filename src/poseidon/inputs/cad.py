@@ -3,7 +3,7 @@
 Each registry entry names a mesh in meters (origin at its bounding-box centre, z along the
 long axis), the object's Table 1 dimensions and wet weight, the Grounding DINO prompt, the
 BOP diameter used by the metrics, and its symmetries in bop_toolkit model_info form (see
-``poseidon.symmetry``). An object may also name a mesh file directly instead of an entry.
+``poseidon.geometry.symmetry``). An object may also name a mesh file directly instead of an entry.
 """
 
 from __future__ import annotations
@@ -64,7 +64,7 @@ class CadModel:
     def symmetry_transforms(
         self, max_step_rad: float | None = None, n_continuous: int = 36
     ) -> list[np.ndarray]:
-        """4x4 symmetry transforms, identity first (see ``poseidon.symmetry``)."""
+        """4x4 symmetry transforms, identity first (see ``poseidon.geometry.symmetry``)."""
         return symmetry_transforms(self.symmetries, max_step_rad, n_continuous)
 
 

@@ -21,7 +21,7 @@ from poseidon.segment.segment import backend_class, load_segmenter, object_conf
 class SegmentRule:
     """Input functions (``inputs``, ``conf``, ``prompt``) of the segment rule, per wildcards.
 
-    ``dives`` maps dive names to checked dives (``poseidon.dive.Dive``); ``registry`` is the
+    ``dives`` maps dive names to checked dives (``poseidon.inputs.dive.Dive``); ``registry`` is the
     CAD registry file, for the objects' prompts.
     """
 

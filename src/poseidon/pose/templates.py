@@ -46,7 +46,7 @@ default_conf = {
     "crop_rel_pad": 0.2,
     # Camera distance of the templates in object diameters (sets their perspective).
     "distance_diameters": 2.5,
-    # Feature backend (poseidon.features); each backend's options sit under its own name.
+    # Feature backend (poseidon.pose.features); each backend's options sit under its own name.
     "backend": "dinov2",
     "dinov2": {},
     "silhouette": {},

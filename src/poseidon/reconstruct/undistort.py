@@ -26,7 +26,8 @@ import pycolmap
 
 from poseidon.core.config import merge_conf
 from poseidon.core.io import read_json, upstream_status, write_json
-from poseidon.reconstruct.sfm import IMAGE_SUFFIXES, camera_dict, cameras_report, colmap_camera
+from poseidon.reconstruct.colmap_camera import camera_dict, colmap_camera
+from poseidon.reconstruct.sfm import IMAGE_SUFFIXES, cameras_report
 
 default_conf = {"max_shift_px": 0.25, "num_threads": -1}
 

@@ -2,7 +2,7 @@
 
 A backend turns the object's frames (and whatever else it ``requires``) into one
 :class:`FrameMask` per frame: a mask, or none with the reason. Writing the masks, the convex
-hull and ``masks.json`` are the stage's, not the backend's (see ``poseidon.segment.main``).
+hull and ``masks.json`` are the stage's, not the backend's (see ``poseidon.segment.segment``).
 """
 
 from __future__ import annotations

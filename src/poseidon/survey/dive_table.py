@@ -64,7 +64,7 @@ estimate (nothing in it to trust)."""
 FLOAT_FORMAT = "%.10g"
 """CSV numbers: ten significant digits (0.1 mm at 1 km, 1e-7 degrees of latitude)."""
 REGION_COLUMNS = ["region", "region_name", "n_objects", "n_estimated", "lat", "lon", "radius_m"]
-"""The first columns of regions.csv (see :func:`poseidon.regions.region_stats`)."""
+"""The first columns of regions.csv (see :func:`poseidon.survey.regions.region_stats`)."""
 MEASURES = ("burial_depth_m", "burial_ratio", "buried_volume_fraction", "oriented_height_m")
 
 
@@ -195,7 +195,7 @@ def dive_table(report: Mapping, files: Mapping[str, Mapping[str, str]], conf=Non
 
 
 def dive_regions(table: pd.DataFrame, report: Mapping, conf=None) -> pd.DataFrame:
-    """Regional statistics of a dive's table (see :func:`poseidon.regions.region_stats`)."""
+    """Regional statistics of a dive's table (see :func:`poseidon.survey.regions.region_stats`)."""
     conf = {**SURVEY_CONF, **(conf or {})}
     settings = report.get("settings", {})
     stats = region_stats(

@@ -1,5 +1,5 @@
 """The ROV lamp, applied in post: Lambertian shading, spot cone, inverse-square falloff and
-shadows, from flat albedo, normals and depth rendered by ``poseidon.render``.
+shadows, from flat albedo, normals and depth rendered by ``poseidon.geometry.render``.
 
 Shading in numpy instead of pyrender's PBR shader is several times faster on a software
 OpenGL driver, and keeps radiance unclipped until the camera's exposure is set. Shadows come

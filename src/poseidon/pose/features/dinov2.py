@@ -20,8 +20,8 @@ DEFAULT_MODEL = "facebook/dinov2-with-registers-small"
 class Dinov2(FeatureExtractor):
     """DINOv2 tokens of one layer, one per 14x14 patch, on CPU or GPU.
 
-    Weights load through ``poseidon.models`` (never downloaded); when they are missing the run
-    stops with its message naming the model and ``poseidon fetch-models``. Pixels are
+    Weights load through ``poseidon.inputs.models`` (never downloaded); when they are missing
+    the run stops with its message naming the model and ``poseidon fetch-models``. Pixels are
     normalised with the model's own processor statistics (ImageNet's for DINOv2).
     """
 

@@ -12,7 +12,7 @@ import pycolmap
 
 from poseidon.core.ply import PointCloud
 from poseidon.core.registry import Backend
-from poseidon.reconstruct.sfm import to_opencv
+from poseidon.reconstruct.colmap_camera import to_opencv
 
 
 @dataclass

@@ -3,7 +3,7 @@
 Grounding DINO finds boxes for the text prompt ("seabed underwater junk" in the paper); since
 jellyfish and other junk are found too, only the highest-scoring box is kept, and SAM (or
 SAM 2) segments the object inside it. The stage then takes the mask's convex hull. Both models
-load through transformers from ids or local folders (``poseidon.models``); nothing is
+load through transformers from ids or local folders (``poseidon.inputs.models``); nothing is
 downloaded here: missing weights stop the run with the command that fetches them.
 """
 
