@@ -112,9 +112,7 @@ def test_wide_angle_pair_with_corner_rays_facing_away_is_cropped_and_matched(tex
         rows.append(q[:, :2] / q[:, 2:])
     np.testing.assert_allclose(rows[0][:, 1], rows[1][:, 1], atol=1e-6)
     conf = CpuMvs.default_conf
-    depth = pair_depth(
-        rect, plane_image(a, texture), plane_image(b, texture), xyz, conf
-    )
+    depth = pair_depth(rect, plane_image(a, texture), plane_image(b, texture), xyz, conf)
     valid = depth > 0
     assert valid.mean() > 0.4, valid.mean()
     assert np.median(np.abs(depth[valid] - PLANE_Z)) < 0.01 * PLANE_Z

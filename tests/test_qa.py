@@ -18,7 +18,7 @@ from poseidon.qa.drawing import (
     view_transform,
 )
 from poseidon.qa.qa import run as run_qa
-from test_survey import look_at, object_results
+from survey_scene import look_at, object_results
 
 K = np.array([[200.0, 0, 159.5], [0, 200.0, 119.5], [0, 0, 1]])
 

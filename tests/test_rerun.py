@@ -2,7 +2,7 @@
 and which jobs a changed plane threshold schedules (burial and what follows, nothing before).
 
 The survey rules run now through a small Snakefile that includes common, inputs, aggregate and
-survey; the stage files upstream of ``scale`` are made by ``test_survey.object_results``. The
+survey; the stage files upstream of ``scale`` are made by ``survey_scene.object_results``. The
 last test dry-runs the repository's own Snakefile and waits for the full DAG.
 """
 
@@ -21,7 +21,7 @@ import pytest
 import yaml
 
 from conftest import REPO
-from test_survey import object_results
+from survey_scene import object_results
 
 SNAKEMAKE = str(Path(sys.executable).with_name("snakemake"))
 RULES = REPO / "workflow" / "rules"
