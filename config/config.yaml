@@ -21,6 +21,10 @@ frames:
   blur_ratio: 0.25
   # JPEG quality of frames sampled from a video.
   jpeg_quality: 95
+  # At most this many sharp frames go on to sfm, evenly spaced over the clip (first and last
+  # kept; null: all). Bounds the time and memory of every later stage on long clips; raise
+  # frame_step_s in dive.yaml instead where a video is sampled too densely.
+  max_frames: 300
 
 # --- preprocess: crop and Telea inpainting of the burned-in overlay (paper 3.5) ---
 preprocess:

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 import yaml
+from PIL import Image
 
 from conftest import write_dive
 from poseidon.inputs.dive import DiveError, load_dive
@@ -137,13 +139,104 @@ def test_missing_dive_yaml(dive_dir):
         load_dive(dive_dir)
 
 
-def test_duplicate_object_id(tmp_path):
+def test_duplicate_object_id_stops_the_dive(tmp_path):
+    """Two rows, one results folder: which row is meant cannot be told."""
     root = write_dive(tmp_path / "d", objects=("obj_a", "obj_b"))
     csv = root / "objects.csv"
     csv.write_text(csv.read_text() + "obj_b,barrel,33.6,-118.4,890,\n")
-    dive = load_dive(root)
-    assert "obj_b" in dive.objects
-    assert any("appears twice" in why for why in dive.skipped.values())
+    with pytest.raises(DiveError, match=r"objects.csv: object_id 'obj_b' appears on lines 3, 4"):
+        load_dive(root)
+
+
+def test_overlay_mask_of_the_wrong_size_stops_the_dive(dive_dir):
+    Image.fromarray(np.zeros((12, 16), np.uint8)).save(dive_dir / "overlay.png")
+    _set(dive_dir, overlay_mask="overlay.png")
+    with pytest.raises(DiveError) as err:
+        load_dive(dive_dir)
+    msg = str(err.value)
+    assert "dive.yaml: key 'overlay_mask'" in msg and "is 16x12" in msg and "are 32x24" in msg
+
+
+def test_overlay_mask_of_the_frames_size_is_accepted(dive_dir):
+    Image.fromarray(np.zeros((24, 32), np.uint8)).save(dive_dir / "overlay.png")
+    _set(dive_dir, overlay_mask="overlay.png")
+    assert set(load_dive(dive_dir).objects) == {"obj_a", "obj_b"}
+
+
+@pytest.mark.parametrize(
+    "crop, expected",
+    [
+        ([0, 0, 40, 24], "reaches past the 32x24 frames of object obj_a"),
+        ([4, 2, 32, 30], "expected x1 <= 32 and y1 <= 24"),
+        ([10, 0, 5, 24], "0 <= x0 < x1"),
+        ([-2, 0, 20, 20], "-2 is less than the minimum of 0"),
+    ],
+)
+def test_crop_outside_the_frames_stops_the_dive(dive_dir, crop, expected):
+    _set(dive_dir, crop=crop)
+    with pytest.raises(DiveError, match="dive.yaml: key 'crop") as err:
+        load_dive(dive_dir)
+    assert expected in str(err.value)
+
+
+def test_crop_inside_the_frames_is_accepted(dive_dir):
+    _set(dive_dir, crop=[2, 2, 32, 24])
+    assert set(load_dive(dive_dir).objects) == {"obj_a", "obj_b"}
+
+
+def test_truncated_jpeg(dive_dir):
+    frames = dive_dir / "obj_a" / "frames"
+    for p in sorted(frames.iterdir()):
+        Image.open(p).convert("RGB").save(p.with_suffix(".jpg"), quality=95)
+        p.unlink()
+    bad = frames / "000002.jpg"
+    data = bad.read_bytes()
+    bad.write_bytes(data[: len(data) // 2])
+    why = _skip_reason(dive_dir)
+    assert str(bad) in why and "truncated JPEG" in why
+
+
+def test_frames_of_two_sizes(dive_dir):
+    bad = dive_dir / "obj_a" / "frames" / "000003.png"
+    Image.fromarray(np.zeros((48, 64, 3), np.uint8)).save(bad)
+    why = _skip_reason(dive_dir)
+    assert str(bad) in why and "is 64x48" in why and "000001.png is 32x24" in why
+
+
+def test_longitude_with_a_hemisphere_letter(dive_dir):
+    csv = dive_dir / "objects.csv"
+    csv.write_text(csv.read_text().replace("-118.40", "118.40W", 1))
+    why = _skip_reason(dive_dir)
+    assert "objects.csv line 2" in why and "'lon'" in why and "118.40W" in why
+
+
+@pytest.mark.parametrize("oid", ["../../x", "a/b", ".hidden", "x y"])
+def test_object_id_that_is_not_a_folder_name(dive_dir, oid):
+    csv = dive_dir / "objects.csv"
+    csv.write_text(csv.read_text().replace("obj_a,", f"{oid},", 1))
+    dive = load_dive(dive_dir)
+    assert set(dive.objects) == {"obj_b"}
+    (why,) = dive.skipped.values()
+    assert "objects.csv line 2" in why and "'object_id'" in why and repr(oid) in why
+
+
+def test_csv_saved_by_excel_is_accepted(dive_dir):
+    """UTF-8 with a byte-order mark and CRLF line ends."""
+    csv = dive_dir / "objects.csv"
+    text = csv.read_text().replace("\n", "\r\n")
+    csv.write_bytes(b"\xef\xbb\xbf" + text.encode())
+    nav = dive_dir / "obj_a" / "nav.csv"
+    nav.write_bytes(b"\xef\xbb\xbf" + nav.read_text().replace("\n", "\r\n").encode())
+    dive = load_dive(dive_dir)
+    assert set(dive.objects) == {"obj_a", "obj_b"} and not dive.skipped
+    assert dive.objects["obj_a"].lat == pytest.approx(33.60)
+
+
+def _set(root, **keys):
+    path = root / "dive.yaml"
+    settings = yaml.safe_load(path.read_text())
+    settings.update(keys)
+    path.write_text(yaml.safe_dump(settings))
 
 
 def test_cad_model_as_mesh_path(dive_dir):

@@ -107,3 +107,25 @@ def test_video_start_past_end_is_refused(tmp_path):
     manifest.update({"video": str(video), "start_s": 5.0, "end_s": None, "nav": None})
     with pytest.raises(ValueError, match="past the end"):
         extract_frames(manifest, tmp_path / "out")
+
+
+def test_long_clip_is_thinned_evenly_after_blur_rejection(tmp_path):
+    """23 frames, every fifth blurred: 18 sharp ones, thinned to 7 evenly spaced over the clip
+    (first and last kept); the folder holds exactly those."""
+    src = tmp_path / "frames"
+    src.mkdir()
+    paths = []
+    for k in range(23):
+        im = texture(k, (48, 64))
+        if k % 5 == 2:
+            im = cv2.GaussianBlur(im, (0, 0), 6)
+        paths.append(src / f"{k + 1:06d}.png")
+        cv2.imwrite(str(paths[-1]), im)
+    report = extract_frames(manifest_for(tmp_path, paths), tmp_path / "out", {"max_frames": 7})
+    sharp = [f"{k + 1:06d}" for k in range(23) if k % 5 != 2]
+    assert report["n_blurred"] == 5 and report["n_kept"] == 7 and report["n_thinned"] == 11
+    kept = [f["stem"] for f in report["frames"]]
+    assert kept == [sharp[i] for i in (0, 3, 6, 8, 11, 14, 17)]
+    gaps = np.diff([sharp.index(s) for s in kept])
+    assert gaps.max() - gaps.min() <= 1
+    assert sorted(p.stem for p in (tmp_path / "out").iterdir()) == kept

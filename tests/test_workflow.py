@@ -7,7 +7,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
+import pytest
 import yaml
+from PIL import Image
 
 from conftest import REPO, write_dive
 
@@ -60,6 +63,29 @@ def test_unreadable_dive_stops_before_any_job(tmp_path):
     assert proc.returncode != 0
     out = proc.stdout + proc.stderr
     assert "objects.csv" in out and "'lon'" in out
+
+
+@pytest.mark.parametrize("mistake", ["duplicate object_id", "overlay mask size", "crop"])
+def test_dive_level_mistakes_stop_the_dry_run(tmp_path, mistake):
+    """A mistake that every object of the dive would share stops the run before any job,
+    naming the file and what was expected."""
+    d1 = write_dive(tmp_path / "a", name="dive_a")
+    settings = yaml.safe_load((d1 / "dive.yaml").read_text())
+    if mistake == "duplicate object_id":
+        csv = d1 / "objects.csv"
+        csv.write_text(csv.read_text() + "obj_a,barrel,33.7,-118.4,890,\n")
+        expected = "object_id 'obj_a' appears on lines 2, 4"
+    elif mistake == "overlay mask size":
+        Image.fromarray(np.zeros((12, 16), np.uint8)).save(d1 / "overlay.png")
+        settings["overlay_mask"] = "overlay.png"
+        expected = "the mask must have the size of the uncropped frames"
+    else:
+        settings["crop"] = [0, 0, 64, 24]
+        expected = "reaches past the 32x24 frames"
+    (d1 / "dive.yaml").write_text(yaml.safe_dump(settings))
+    proc = dry_run(tmp_path, [d1])
+    out = proc.stdout + proc.stderr
+    assert proc.returncode != 0 and expected in out and str(d1) in out, out
 
 
 def test_duplicate_dive_names_refused(tmp_path):

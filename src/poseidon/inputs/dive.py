@@ -49,6 +49,7 @@ class ObjectInput:
     nav: Path | None = None
     gt: Path | None = None
     notes: str = ""
+    frame_size: tuple[int, int] | None = None
 
     def manifest(self) -> dict:
         """JSON-ready description, written to ``input.json`` for the stages to read."""
@@ -96,14 +97,46 @@ class Dive:
 
 
 def _check_image(path: Path) -> str | None:
+    return _image_size(path)[0]
+
+
+def _image_size(path: Path) -> tuple[str | None, tuple[int, int] | None]:
+    """(what is wrong, None) or (None, (width, height)) of an image file, without decoding
+    it (the check runs each time the workflow starts): its header, PIL's verify (PNG chunk
+    checksums) and, for JPEG, the end-of-image marker that a truncated file lacks."""
     if path.stat().st_size == 0:
-        return f"{path}: zero-byte image"
+        return f"{path}: zero-byte image", None
     try:
         with Image.open(path) as im:
+            size, fmt = im.size, im.format
             im.verify()
-    except (UnidentifiedImageError, OSError, SyntaxError) as exc:
-        return f"{path}: unreadable image ({exc.__class__.__name__}: {exc})"
-    return None
+    except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as exc:
+        return f"{path}: unreadable image ({exc.__class__.__name__}: {exc})", None
+    if fmt == "JPEG" and not _has_jpeg_end(path):
+        return f"{path}: truncated JPEG (no end-of-image marker; the file was cut short)", None
+    return None, size
+
+
+def _has_jpeg_end(path: Path, tail: int = 4096) -> bool:
+    """Whether the last ``tail`` bytes hold the EOI marker FF D9 (entropy-coded data never
+    does: a 0xFF there is followed by 0x00 or a restart marker)."""
+    with open(path, "rb") as fh:
+        fh.seek(max(0, path.stat().st_size - tail))
+        return b"\xff\xd9" in fh.read()
+
+
+def _video_size(path: Path) -> tuple[int, int] | None:
+    """(width, height) of a video's frames, or None where OpenCV cannot open it."""
+    import cv2
+
+    cap = cv2.VideoCapture(str(path))
+    try:
+        if not cap.isOpened():
+            return None
+        w, h = int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
+    finally:
+        cap.release()
+    return (w, h) if w > 0 and h > 0 else None
 
 
 def _images(folder: Path) -> list[Path]:
@@ -204,9 +237,17 @@ def _load_object(root: Path, row: dict, registry: dict) -> ObjectInput:
         if not obj.frames:
             raise ValueError(f"{frames_dir}: no frames (*.jpg, *.jpeg, *.png)")
         for img in obj.frames:
-            problem = _check_image(img)
+            problem, size = _image_size(img)
             if problem:
                 raise ValueError(problem)
+            if obj.frame_size is None:
+                obj.frame_size = size
+            elif size != obj.frame_size:
+                first = obj.frames[0].name
+                raise ValueError(
+                    f"{img}: frame is {size[0]}x{size[1]}, {first} is "
+                    f"{obj.frame_size[0]}x{obj.frame_size[1]}; a clip's frames must share one size"
+                )
     else:
         video = folder / row.get("video", DEFAULT_VIDEO)
         if not video.is_file():
@@ -214,6 +255,9 @@ def _load_object(root: Path, row: dict, registry: dict) -> ObjectInput:
         if video.stat().st_size == 0:
             raise ValueError(f"{video}: zero-byte video")
         obj.video = video
+        obj.frame_size = _video_size(video)
+        if obj.frame_size is None:
+            raise ValueError(f"{video}: OpenCV cannot read this video")
     if obj.start_s is not None and obj.end_s is not None and obj.end_s <= obj.start_s:
         raise ValueError(f"{root / 'objects.csv'} (object {oid}): end_s must exceed start_s")
     stems = {p.stem for p in obj.frames}
@@ -258,12 +302,11 @@ def load_dive(root: str | Path, registry_path: str | Path | None = None) -> Dive
     objects: dict[str, ObjectInput] = {}
     skipped: dict[str, str] = {}
     rows: list[dict] = []
-    for i, (row, errors) in enumerate(typed_rows(df, "objects", sheet)):
+    typed = list(typed_rows(df, "objects", sheet))
+    _check_unique_ids(sheet, [row for row, _ in typed])
+    for i, (row, errors) in enumerate(typed):
         oid = str(row.get("object_id") or f"line{i + 2}")
         rows.append(row)
-        if oid in objects or oid in skipped:
-            errors = [f"{sheet} line {i + 2}: object_id '{oid}' appears twice"]
-            oid = f"{oid}@line{i + 2}"
         if errors:
             skipped[oid] = errors[0]
             continue
@@ -271,4 +314,60 @@ def load_dive(root: str | Path, registry_path: str | Path | None = None) -> Dive
             objects[oid] = _load_object(root, row, registry)
         except ValueError as exc:
             skipped[oid] = str(exc)
+    _check_frame_geometry(root, settings, objects)
     return Dive(root, settings["name"], settings, objects, skipped, rows)
+
+
+def _check_unique_ids(sheet: Path, rows: list[dict]) -> None:
+    """Two rows with one object_id would share a results folder: a dive-level error, since
+    which row is meant cannot be told."""
+    lines: dict[str, list[int]] = {}
+    for i, row in enumerate(rows):
+        if row.get("object_id"):
+            lines.setdefault(str(row["object_id"]), []).append(i + 2)
+    twice = {oid: at for oid, at in lines.items() if len(at) > 1}
+    if twice:
+        raise DiveError(
+            "\n".join(
+                f"{sheet}: object_id '{oid}' appears on lines {', '.join(map(str, at))}; "
+                "every object needs its own id (it names its results folder)"
+                for oid, at in twice.items()
+            )
+        )
+
+
+def _check_frame_geometry(root: Path, settings: dict, objects: dict[str, ObjectInput]) -> None:
+    """dive.yaml's ``crop`` and ``overlay_mask`` hold for every clip of the dive: the crop lies
+    inside the frames and the mask has the frames' size (both apply to the uncropped frame)."""
+    path = root / "dive.yaml"
+    sized = [(oid, o) for oid, o in sorted(objects.items()) if o.frame_size]
+    crop = settings.get("crop")
+    if crop:
+        x0, y0, x1, y1 = crop
+        if not (0 <= x0 < x1 and 0 <= y0 < y1):
+            raise DiveError(
+                f"{path}: key 'crop': {crop} is not [x0, y0, x1, y1] with 0 <= x0 < x1 and "
+                "0 <= y0 < y1"
+            )
+        for oid, obj in sized:
+            w, h = obj.frame_size
+            if x1 > w or y1 > h:
+                raise DiveError(
+                    f"{path}: key 'crop': {crop} reaches past the {w}x{h} frames of object "
+                    f"{oid} ({_source(obj)}); expected x1 <= {w} and y1 <= {h}"
+                )
+    mask = settings.get("overlay_mask")
+    if mask:
+        _, size = _image_size(root / mask)
+        for oid, obj in sized:
+            if size != obj.frame_size:
+                w, h = obj.frame_size
+                raise DiveError(
+                    f"{path}: key 'overlay_mask': {root / mask} is {size[0]}x{size[1]}, the "
+                    f"frames of object {oid} ({_source(obj)}) are {w}x{h}; the mask must have "
+                    "the size of the uncropped frames"
+                )
+
+
+def _source(obj: ObjectInput) -> str:
+    return str(obj.frames[0].parent) if obj.frames else str(obj.video)

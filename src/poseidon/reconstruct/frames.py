@@ -2,7 +2,9 @@
 
 Frames keep their stem from ``frames/`` (masks and labels refer to it); frames sampled from
 a video are named by their index in the sampling, ``000001`` on. Blur is the variance of the
-Laplacian; a frame far below the clip's median (``blur_ratio``) is skipped and counted.
+Laplacian; a frame far below the clip's median (``blur_ratio``) is skipped and counted. A
+long clip is thinned to ``max_frames`` sharp frames evenly spaced in time, which bounds what
+sfm and every later stage handle.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ import pandas as pd
 from poseidon.core.config import merge_conf
 from poseidon.core.io import read_json, write_json
 
-default_conf = {"frame_step_s": 1.5, "blur_ratio": 0.25, "jpeg_quality": 95}
+default_conf = {"frame_step_s": 1.5, "blur_ratio": 0.25, "jpeg_quality": 95, "max_frames": 300}
 
 
 @dataclass
@@ -70,8 +72,9 @@ def video_frames(path: Path, step_s: float, start_s: float | None, end_s: float 
         cap.release()
 
 
-def nav_at(nav_csv: Path | None, frames: list[Frame]) -> list[dict]:
-    """lat/lon/depth/heading per frame: by frame stem where nav.csv names it, else by time."""
+def nav_at(nav_csv: Path | None, frames: list[dict]) -> list[dict]:
+    """lat/lon/depth/heading per frame (``{"stem", "time_s"}``): by frame stem where nav.csv
+    names it, else by time."""
     if nav_csv is None:
         return [{} for _ in frames]
     nav = pd.read_csv(nav_csv, dtype={"frame": str})
@@ -82,44 +85,44 @@ def nav_at(nav_csv: Path | None, frames: list[Frame]) -> list[dict]:
     nav = nav.sort_values("time")
     out = []
     for f in frames:
-        if f.stem in by_stem:
-            out.append({c: float(by_stem[f.stem][c]) for c in cols})
+        if f["stem"] in by_stem:
+            out.append({c: float(by_stem[f["stem"]][c]) for c in cols})
         else:
-            out.append({c: float(np.interp(f.time_s, nav["time"], nav[c])) for c in cols})
+            out.append({c: float(np.interp(f["time_s"], nav["time"], nav[c])) for c in cols})
     return out
 
 
+def _sampled(manifest: dict, conf: dict):
+    """The clip's frames, one at a time (a long clip is never held in memory whole)."""
+    if manifest["source"] == "frames":
+        step = conf["frame_step_s"]
+        for i, p in enumerate(manifest["frames"]):
+            yield Frame(Path(p).stem, i * step, _read(Path(p)), p)
+    else:
+        yield from video_frames(
+            Path(manifest["video"]), conf["frame_step_s"], manifest.get("start_s"),
+            manifest.get("end_s"),
+        )  # fmt: skip
+
+
+def evenly_spaced(n: int, most: int | None) -> np.ndarray:
+    """Indices of at most ``most`` of ``n`` items spread evenly over them, first and last kept
+    (all of them where ``most`` is None or not below ``n``)."""
+    if most is None or n <= most:
+        return np.arange(n)
+    return np.unique(np.round(np.linspace(0, n - 1, most)).astype(int))
+
+
 def extract_frames(manifest: dict, out_dir: Path, conf: dict | None = None) -> dict:
-    """Write the sharp frames of one object to ``out_dir``; return the frames report."""
+    """Write the sharp frames of one object to ``out_dir``, at most ``max_frames`` of them
+    evenly spaced over the clip; return the frames report. Each frame is written (or copied)
+    as it is read, and the blurred and thinned-out ones removed once the clip's median
+    sharpness is known, so memory stays that of one frame."""
     conf = merge_conf(default_conf, conf, "frames")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    if manifest["source"] == "frames":
-        step = conf["frame_step_s"]
-        frames = [Frame(Path(p).stem, i * step, None, p) for i, p in enumerate(manifest["frames"])]
-        for f in frames:
-            f.image = _read(Path(f.source))
-    else:
-        frames = list(
-            video_frames(
-                Path(manifest["video"]),
-                conf["frame_step_s"],
-                manifest.get("start_s"),
-                manifest.get("end_s"),
-            )
-        )
-    if not frames:
-        raise ValueError(f"{manifest['folder']}: no frames could be read")
-    scores = np.array([sharpness(f.image) for f in frames])
-    floor = conf["blur_ratio"] * float(np.median(scores))
-    nav = nav_at(Path(manifest["nav"]) if manifest.get("nav") else None, frames)
-    kept, blurred = [], []
-    for f, score, geo in zip(frames, scores, nav, strict=True):
-        entry = {"stem": f.stem, "time_s": f.time_s, "sharpness": float(score), "source": f.source}
-        entry.update(geo)
-        if score < floor:
-            blurred.append(entry)
-            continue
+    entries = []
+    for f in _sampled(manifest, conf):
         src = Path(f.source)
         if manifest["source"] == "frames":
             dst = out_dir / src.name
@@ -127,18 +130,37 @@ def extract_frames(manifest: dict, out_dir: Path, conf: dict | None = None) -> d
         else:
             dst = out_dir / f"{f.stem}.jpg"
             cv2.imwrite(str(dst), f.image, [cv2.IMWRITE_JPEG_QUALITY, conf["jpeg_quality"]])
-        entry["file"] = dst.name
-        kept.append(entry)
+        score = sharpness(f.image)
+        entries.append(
+            {"stem": f.stem, "time_s": f.time_s, "sharpness": score, "source": f.source,
+             "file": dst.name}
+        )  # fmt: skip
+    if not entries:
+        raise ValueError(f"{manifest['folder']}: no frames could be read")
+    floor = conf["blur_ratio"] * float(np.median([e["sharpness"] for e in entries]))
+    nav = nav_at(Path(manifest["nav"]) if manifest.get("nav") else None, entries)
+    for entry, geo in zip(entries, nav, strict=True):
+        entry.update(geo)
+    sharp = [e for e in entries if e["sharpness"] >= floor]
+    blurred = [e for e in entries if e["sharpness"] < floor]
+    keep = set(evenly_spaced(len(sharp), conf["max_frames"]).tolist())
+    kept = [e for i, e in enumerate(sharp) if i in keep]
+    thinned = [e for i, e in enumerate(sharp) if i not in keep]
+    for entry in blurred + thinned:
+        (out_dir / entry.pop("file")).unlink()
     return {
         "object_id": manifest["object_id"],
         "source": manifest["source"],
         "frame_step_s": conf["frame_step_s"],
         "blur_threshold": floor,
-        "n_read": len(frames),
+        "max_frames": conf["max_frames"],
+        "n_read": len(entries),
         "n_kept": len(kept),
         "n_blurred": len(blurred),
+        "n_thinned": len(thinned),
         "frames": kept,
         "blurred": blurred,
+        "thinned": [e["stem"] for e in thinned],
     }
 
 
@@ -147,7 +169,8 @@ def run(*, manifest: Path, images: Path, report: Path, conf: dict | None = None)
     ``images``, what was kept and dropped into ``report`` (frames.json)."""
     result = extract_frames(read_json(manifest), images, conf)
     print(
-        f"kept {result['n_kept']} of {result['n_read']} frames, {result['n_blurred']} blurred",
+        f"kept {result['n_kept']} of {result['n_read']} frames, {result['n_blurred']} blurred, "
+        f"{result['n_thinned']} thinned out (max_frames)",
         file=sys.stderr,
     )
     return write_json(report, result)

@@ -171,7 +171,7 @@ def dive_table(report: Mapping, files: Mapping[str, Mapping[str, str]], conf=Non
     order += sorted(set(files) - set(order)) + sorted(set(report.get("skipped", {})) - set(order))
     rows = []
     for oid in order:
-        source = sources.get(oid, sources.get(oid.split("@")[0], {}))
+        source = sources.get(oid, {})
         if oid in files:
             f = files[oid]
             docs = {k: _read(f.get(k)) for k in ("masks", "hypotheses", "cameras")}

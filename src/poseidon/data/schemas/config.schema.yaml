@@ -21,6 +21,7 @@ properties:
     properties:
       blur_ratio: {type: number, minimum: 0, maximum: 1}
       jpeg_quality: {type: integer, minimum: 50, maximum: 100}
+      max_frames: {type: [integer, "null"], minimum: 3}
     additionalProperties: false
   preprocess:
     description: Crop and overlay inpainting.
