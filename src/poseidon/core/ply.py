@@ -47,8 +47,11 @@ def write_ply(path: str | Path, cloud: PointCloud, comments: list[str] | tuple =
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp")
-    PlyData([PlyElement.describe(data, "vertex")], comments=list(comments)).write(str(tmp))
-    os.replace(tmp, path)
+    try:
+        PlyData([PlyElement.describe(data, "vertex")], comments=list(comments)).write(str(tmp))
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
     return path
 
 
