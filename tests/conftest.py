@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +16,18 @@ from PIL import Image
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
 REPO = Path(__file__).resolve().parents[1]
+SNAKEMAKE = str(Path(sys.executable).with_name("snakemake"))
+INTEGRATION_CLIP = {
+    "seed": 3, "n_objects": 1, "difficulty": "easy", "n_frames": 14, "width": 480,
+    "height": 270, "models": ["barrel"],
+}  # fmt: skip
+"""The small-object integration clip (generate_dive's arguments)."""
+INTEGRATION_CONFIG = {
+    "evaluate": {"vsd": False},
+    "templates": {"n_viewpoints": 24, "n_inplane": 8, "n_words": 64},
+    "refine_pose": {"icp_samples": 1500, "icp_max_points": 5000},
+}
+"""The config overrides its runs use (fewer templates, no VSD)."""
 
 
 def _frame(path: Path, seed: int) -> None:
@@ -75,3 +89,32 @@ def sfm_undistort(out: Path, images: Path, camera: dict | None = None, threads: 
         cameras=out / "cameras.json",
     )
     return out
+
+
+def workflow_command(workdir: Path, dives: list[Path], **overrides) -> tuple[list[str], Path]:
+    """The ``snakemake --cores 2`` command over ``dives`` with config ``overrides``, its
+    results going to ``workdir/out``; (command, results folder)."""
+    out = workdir / "out"
+    cfg = {"dives": [str(d) for d in dives], "results_dir": str(out), **overrides}
+    path = workdir / "config.yaml"
+    workdir.mkdir(parents=True, exist_ok=True)
+    path.write_text(yaml.safe_dump(cfg))
+    return [SNAKEMAKE, "--cores", "2", "--nolock", "--configfile", str(path)], out
+
+
+def run_workflow(workdir: Path, dive: Path, **overrides) -> Path:
+    """The whole workflow on ``dive``; the results folder."""
+    cmd, out = workflow_command(workdir, [dive], **overrides)
+    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=1500)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    return out
+
+
+@pytest.fixture(scope="session")
+def integration(tmp_path_factory) -> tuple[Path, Path]:
+    """The integration clip through the whole workflow once: (dive, results folder)."""
+    from poseidon.synth import generate_dive
+
+    root = tmp_path_factory.mktemp("integration")
+    dive = generate_dive(root / "dive", name="itest", **INTEGRATION_CLIP)
+    return dive, run_workflow(root, dive, **INTEGRATION_CONFIG)

@@ -1,8 +1,10 @@
 """Broken objects in a dive: each keeps a row whose status says why, and the good one finishes.
 
-One synthetic dive holds a good object and copies of it broken in the ways a survey's files
-break (a wrong CAD name, coordinates mistyped, a frame cut short, too few or black frames ...),
-with objects.csv saved as Excel saves it (byte-order mark, CRLF). The real workflow runs once.
+One synthetic dive holds the integration clip and copies of it broken in the ways a survey's
+files break (a wrong CAD name, coordinates mistyped, a frame cut short, too few or black
+frames ...), with objects.csv saved as Excel saves it (byte-order mark, CRLF). The real
+workflow runs once; the good object's depth is also the second run from scratch of the
+integration clip (determinism: within 1 mm of conftest's ``integration`` run).
 """
 
 from __future__ import annotations
@@ -15,8 +17,8 @@ import cv2
 import numpy as np
 import pytest
 
+from conftest import INTEGRATION_CLIP, INTEGRATION_CONFIG, run_workflow
 from poseidon.synth import generate_dive
-from test_integration import run_workflow
 
 CASES = {
     "unknown_cad": ("cad_model", "barel", "input: ", "barel"),
@@ -66,11 +68,8 @@ def _break(folder, case: str) -> None:
 
 
 @pytest.mark.slow
-def test_broken_objects_keep_their_rows_and_the_good_one_finishes(tmp_path):
-    dive = generate_dive(
-        tmp_path / "dive", seed=3, n_objects=1, difficulty="easy", n_frames=14, width=480,
-        height=270, models=["barrel"], name="broken",
-    )  # fmt: skip
+def test_broken_objects_keep_their_rows_and_the_good_one_finishes(tmp_path, integration):
+    dive = generate_dive(tmp_path / "dive", name="broken", **INTEGRATION_CLIP)
     with open(dive / "objects.csv", newline="") as fh:
         (good,) = list(csv.DictReader(fh))
     rows = [good]
@@ -82,12 +81,7 @@ def test_broken_objects_keep_their_rows_and_the_good_one_finishes(tmp_path):
     lines = [",".join(good)] + [",".join(str(r[k]) for k in good) for r in rows]
     (dive / "objects.csv").write_bytes(b"\xef\xbb\xbf" + "\r\n".join(lines).encode() + b"\r\n")
 
-    out = run_workflow(
-        tmp_path,
-        dive,
-        templates={"n_viewpoints": 24, "n_inplane": 8, "n_words": 64},
-        refine_pose={"icp_samples": 1500, "icp_max_points": 5000},
-    )
+    out = run_workflow(tmp_path, dive, **INTEGRATION_CONFIG)
     with open(out / "broken" / "burial.csv", newline="") as fh:
         table = {row["object_id"]: row for row in csv.DictReader(fh)}
     assert set(table) == {r["object_id"] for r in rows}
@@ -99,3 +93,14 @@ def test_broken_objects_keep_their_rows_and_the_good_one_finishes(tmp_path):
         assert table[oid]["burial_depth_m"] == "" and table[oid]["low_confidence"] == "True"
     assert "'object_id'" in table["../../x"]["status"]
     assert not (tmp_path / "x").exists() and not (out.parent / "x").exists()
+
+    first_dive, first_out = integration
+    oid = good["object_id"]
+    frames = sorted((first_dive / oid / "frames").iterdir())
+    assert [p.read_bytes() for p in frames] == [
+        (dive / oid / "frames" / p.name).read_bytes() for p in frames
+    ], "the same clip"
+    first = json.loads((first_out / "itest" / oid / "burial.json").read_text())
+    difference = abs(float(table[oid]["burial_depth_m"]) - first["burial_depth_m"])
+    print(f"two runs from scratch: burial depths {difference * 1000:.3f} mm apart")
+    assert difference < 0.001

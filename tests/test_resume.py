@@ -1,9 +1,9 @@
-"""A run killed in the middle of a stage resumes where it stopped, and runs repeat themselves.
+"""A run killed in the middle of a stage resumes where it stopped.
 
-The integration clip runs once uninterrupted, once more from scratch (determinism: burial
-depths within 1 mm), and once killed while dense is running (SIGTERM to Snakemake, SIGKILL to
-the job), then restarted with ``--rerun-incomplete``: the jobs that had finished must not run
-again, and the burial depth must be the uninterrupted run's.
+The integration clip runs once uninterrupted (conftest's ``integration``) and once killed
+while dense is running (SIGTERM to Snakemake, SIGKILL to the job), then restarted with
+``--rerun-incomplete``: the jobs that had finished must not run again, and the burial depth
+must be the uninterrupted run's.
 """
 
 from __future__ import annotations
@@ -13,38 +13,13 @@ import os
 import re
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import psutil
 import pytest
-import yaml
 
-from conftest import REPO
-from poseidon.synth import generate_dive
-
-SNAKEMAKE = str(Path(sys.executable).with_name("snakemake"))
-OVERRIDES = {
-    "evaluate": {"vsd": False},
-    "templates": {"n_viewpoints": 24, "n_inplane": 8, "n_words": 64},
-    "refine_pose": {"icp_samples": 1500, "icp_max_points": 5000},
-}
-
-
-@pytest.fixture(scope="module")
-def clip(tmp_path_factory) -> Path:
-    root = tmp_path_factory.mktemp("resume")
-    return generate_dive(
-        root / "dive", seed=3, n_objects=1, difficulty="easy", n_frames=14, width=480,
-        height=270, models=["barrel"], name="itest",
-    )  # fmt: skip
-
-
-def command(dive: Path, out: Path) -> list[str]:
-    cfg = out.parent / f"{out.name}.yaml"
-    cfg.write_text(yaml.safe_dump({"dives": [str(dive)], "results_dir": str(out), **OVERRIDES}))
-    return [SNAKEMAKE, "--cores", "2", "--nolock", "--configfile", str(cfg), "--rerun-incomplete"]
+from conftest import INTEGRATION_CONFIG, REPO, workflow_command
 
 
 def depth(out: Path) -> float:
@@ -52,28 +27,6 @@ def depth(out: Path) -> float:
     doc = json.loads(burial.read_text())
     assert doc["status"] == "ok", doc["status"]
     return doc["burial_depth_m"]
-
-
-def rules_run(log: str) -> list[str]:
-    return re.findall(r"^(?:local)?rule (\w+):$", log, re.M)
-
-
-@pytest.fixture(scope="module")
-def uninterrupted(clip) -> float:
-    out = clip.parent / "run_a"
-    proc = subprocess.run(command(clip, out), cwd=REPO, capture_output=True, text=True)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    return depth(out)
-
-
-@pytest.mark.slow
-def test_two_runs_from_scratch_give_the_same_depth(clip, uninterrupted):
-    out = clip.parent / "run_b"
-    proc = subprocess.run(command(clip, out), cwd=REPO, capture_output=True, text=True)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    difference = abs(depth(out) - uninterrupted)
-    print(f"burial depth of two runs from scratch: {difference * 1000:.3f} mm apart")
-    assert difference < 0.001
 
 
 def _kill_during(proc: subprocess.Popen, script: str, timeout: float = 900) -> None:
@@ -104,10 +57,11 @@ def _kill_during(proc: subprocess.Popen, script: str, timeout: float = 900) -> N
 
 
 @pytest.mark.slow
-def test_killed_run_resumes_with_only_the_unfinished_jobs(clip, uninterrupted):
-    out = clip.parent / "run_c"
-    cmd = command(clip, out)
-    with open(clip.parent / "run_c_first.log", "w+") as log:
+def test_killed_run_resumes_with_only_the_unfinished_jobs(integration, tmp_path):
+    dive, done = integration
+    cmd, out = workflow_command(tmp_path, [dive], **INTEGRATION_CONFIG)
+    cmd.append("--rerun-incomplete")
+    with open(tmp_path / "first.log", "w+") as log:
         proc = subprocess.Popen(
             cmd, cwd=REPO, stdout=log, stderr=subprocess.STDOUT, start_new_session=True
         )
@@ -118,8 +72,8 @@ def test_killed_run_resumes_with_only_the_unfinished_jobs(clip, uninterrupted):
     finished = set(re.findall(r"Finished jobid: \d+ \(Rule: (\w+)\)", first))
     assert {"sfm", "undistort"} <= finished and "dense" not in finished, finished
     assert not list(out.glob("itest/*/dense.ply")), "no half-written dense.ply"
-    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True)
+    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=1500)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    resumed = set(rules_run(proc.stdout + proc.stderr))
+    resumed = set(re.findall(r"^(?:local)?rule (\w+):$", proc.stdout + proc.stderr, re.M))
     assert "dense" in resumed and not (resumed & finished), (resumed, finished)
-    assert abs(depth(out) - uninterrupted) < 0.001
+    assert abs(depth(out) - depth(done)) < 0.001
