@@ -2,7 +2,8 @@
 
 One synthetic clip of ``--frames`` small frames is rendered; the three stages run as the
 workflow runs them (frames with the config's ``max_frames`` cap, then preprocess and sfm on
-what it kept), each in a fresh process, so its peak resident memory is its own.
+what it kept), each in a fresh process, so its peak resident memory is its own; "imports" is
+such a process that runs nothing (the libraries' share of every figure).
 
     .venv/bin/python benchmarks/bench_long_clip.py --json benchmarks/figures/bench_long_clip.json
 """
@@ -30,7 +31,9 @@ def _run(stage: str, args: dict, queue) -> None:
     """Child process: one stage; wall time and peak RSS back through ``queue``."""
     start = time.perf_counter()
     out = args["out"]
-    if stage == "frames":
+    if stage == "imports":
+        pass
+    elif stage == "frames":
         frames.run(
             manifest=out / "input.json", images=out / "images_raw", report=out / "frames.json",
             conf=args["conf"]["frames"],
@@ -88,7 +91,7 @@ def main() -> None:
     write_json(out / "input.json", obj.manifest())
     conf = yaml.safe_load((REPO / "config" / "config.yaml").read_text())
     rows = []
-    for stage in ("frames", "preprocess", "sfm"):
+    for stage in ("imports", "frames", "preprocess", "sfm"):
         seconds, mib = measure(stage, out=out, conf=conf, threads=args.threads)
         rows.append({"stage": stage, "seconds": seconds, "peak_mib": mib})
         print(f"{stage}: {seconds:.1f} s, {mib:.0f} MiB", flush=True)
