@@ -30,8 +30,8 @@ CASES = {
     "two_sizes": (None, None, "input: ", "must share one size"),
     "stray_masks": (None, None, "input: ", "match no frame"),
     "non_rigid_gt": (None, None, "input: ", "not a rigid transform"),
-    "two_frames": (None, None, "", "frame"),
-    "black": (None, None, "", ""),
+    "two_frames": (None, None, "input: ", "at least 3 frames"),
+    "black": (None, None, "sfm: ", "registered no image pair"),
 }
 """object_id: (objects.csv column changed, its value, status prefix, what the status names)."""
 
@@ -62,6 +62,9 @@ def _break(folder, case: str) -> None:
     elif case == "two_frames":
         for p in frames[2:]:
             p.unlink()
+        gt = json.loads((folder / "gt.json").read_text())
+        gt["frames"] = {p.stem: gt["frames"][p.stem] for p in frames[:2] if p.stem in gt["frames"]}
+        (folder / "gt.json").write_text(json.dumps(gt))
     elif case == "black":
         for p in frames:
             cv2.imwrite(str(p), np.zeros_like(cv2.imread(str(p))))

@@ -247,3 +247,11 @@ def test_cad_model_as_mesh_path(dive_dir):
     csv.write_text(csv.read_text().replace("obj_a,barrel", "obj_a,crate.ply", 1))
     obj = load_dive(dive_dir).objects["obj_a"]
     assert obj.cad_path == dive_dir / "crate.ply"
+
+
+def test_clip_of_two_frames(dive_dir):
+    frames = dive_dir / "obj_a" / "frames"
+    (frames / "000003.png").unlink()
+    (dive_dir / "obj_a" / "masks" / "000003.png").unlink()
+    why = _skip_reason(dive_dir)
+    assert str(frames) in why and "2 frame(s)" in why and "at least 3 frames" in why

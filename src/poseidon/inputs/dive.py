@@ -24,6 +24,8 @@ from poseidon.inputs.cad import load_registry, resolve_cad_model
 
 IMAGE_SUFFIXES = {".jpg", ".jpeg", ".png"}
 DEFAULT_VIDEO = "video.mp4"
+MIN_FRAMES = 3
+"""Fewer frames than this cannot give a burial depth (sfm, then a scale from several views)."""
 
 
 class DiveError(ValueError):
@@ -236,6 +238,11 @@ def _load_object(root: Path, row: dict, registry: dict) -> ObjectInput:
         obj.frames = _images(frames_dir)
         if not obj.frames:
             raise ValueError(f"{frames_dir}: no frames (*.jpg, *.jpeg, *.png)")
+        if len(obj.frames) < MIN_FRAMES:
+            raise ValueError(
+                f"{frames_dir}: {len(obj.frames)} frame(s); a clip needs at least {MIN_FRAMES} "
+                "frames of the object for structure from motion and the scale"
+            )
         for img in obj.frames:
             problem, size = _image_size(img)
             if problem:
