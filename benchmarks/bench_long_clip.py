@@ -11,8 +11,8 @@ such a process that runs nothing (the libraries' share of every figure).
 from __future__ import annotations
 
 import argparse
-import multiprocessing as mp
 import resource
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -23,6 +23,10 @@ from poseidon.core.io import read_json, write_json
 from poseidon.inputs.dive import load_dive
 from poseidon.reconstruct import frames, preprocess, sfm
 from poseidon.synth import generate_dive
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+from bench_reconstruct import measure  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -53,19 +57,6 @@ def _run(stage: str, args: dict, queue) -> None:
     queue.put((wall, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0))
 
 
-def measure(stage: str, **args) -> tuple[float, float]:
-    """(seconds, peak MiB) of one stage in a fresh process."""
-    ctx = mp.get_context("spawn")
-    queue = ctx.Queue()
-    proc = ctx.Process(target=_run, args=(stage, args, queue))
-    proc.start()
-    result = queue.get()
-    proc.join()
-    if proc.exitcode:
-        raise RuntimeError(f"{stage} failed (exit code {proc.exitcode})")
-    return result
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=1000)
@@ -92,7 +83,7 @@ def main() -> None:
     conf = yaml.safe_load((REPO / "config" / "config.yaml").read_text())
     rows = []
     for stage in ("imports", "frames", "preprocess", "sfm"):
-        seconds, mib = measure(stage, out=out, conf=conf, threads=args.threads)
+        seconds, mib = measure(stage, _run, out=out, conf=conf, threads=args.threads)
         rows.append({"stage": stage, "seconds": seconds, "peak_mib": mib})
         print(f"{stage}: {seconds:.1f} s, {mib:.0f} MiB", flush=True)
     report = read_json(out / "frames.json")

@@ -74,11 +74,12 @@ def _run(stage: str, args: dict, queue) -> None:
     queue.put((wall, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0))
 
 
-def measure(stage: str, **args) -> tuple[float, float]:
-    """(seconds, peak MiB) of one stage in a fresh process."""
+def measure(stage: str, run=None, **args) -> tuple[float, float]:
+    """(seconds, peak MiB) of one stage in a fresh process; ``run(stage, args, queue)``, this
+    module's ``_run`` by default, runs it there and puts the two figures on the queue."""
     ctx = mp.get_context("spawn")
     queue = ctx.Queue()
-    proc = ctx.Process(target=_run, args=(stage, args, queue))
+    proc = ctx.Process(target=run or _run, args=(stage, args, queue))
     proc.start()
     result = queue.get()
     proc.join()
