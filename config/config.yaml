@@ -73,8 +73,13 @@ sfm:
   quadratic_overlap: false
   # Matches a pair needs after geometric verification to count.
   min_num_inliers: 15
-  # Random seed of RANSAC and the mapper (COLMAP's threads still make runs differ slightly).
+  # Random seed of RANSAC and the mapper.
   seed: 0
+  # Match and map on one thread so that two runs give the same model (SIFT extraction keeps
+  # its threads). COLMAP's threaded CPU matcher now and then returns other matches for a
+  # pair, and the burial depth of the integration clip moved by up to 19 mm between runs;
+  # false: faster sfm on many cores, runs that differ.
+  deterministic: true
 
 # --- undistort: the lens taken out of the frames, once, after sfm ---
 # Every later stage reads the undistorted frames and the pinhole K of cameras.json.

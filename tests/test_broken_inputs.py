@@ -4,8 +4,7 @@ One synthetic dive holds the integration clip and copies of it broken in the way
 files break (a wrong CAD name, coordinates mistyped, a frame cut short, too few or black
 frames ...), with objects.csv saved as Excel saves it (byte-order mark, CRLF). The real
 workflow runs once; the good object's depth is also the second run from scratch of the
-integration clip (determinism: within 1 cm of conftest's ``integration`` run; sfm's threads
-make runs differ by up to a few mm).
+integration clip (determinism: within 1 mm of conftest's ``integration`` run).
 """
 
 from __future__ import annotations
@@ -107,4 +106,4 @@ def test_broken_objects_keep_their_rows_and_the_good_one_finishes(tmp_path, inte
     first = json.loads((first_out / "itest" / oid / "burial.json").read_text())
     difference = abs(float(table[oid]["burial_depth_m"]) - first["burial_depth_m"])
     print(f"two runs from scratch: burial depths {difference * 1000:.3f} mm apart")
-    assert difference < 0.01  # measured 0.05 and 3.2 mm: COLMAP's threads, see the note
+    assert difference <= 1e-3

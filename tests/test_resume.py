@@ -3,7 +3,7 @@
 The integration clip runs once uninterrupted (conftest's ``integration``) and once killed
 while dense is running (SIGTERM to Snakemake, SIGKILL to the job), then restarted with
 ``--rerun-incomplete``: the jobs that had finished must not run again, and the burial depth
-must be the uninterrupted run's (within the run-to-run spread of COLMAP's threads).
+must be the uninterrupted run's (within 1 mm).
 """
 
 from __future__ import annotations
@@ -76,8 +76,6 @@ def test_killed_run_resumes_with_only_the_unfinished_jobs(integration, tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     resumed = set(re.findall(r"^(?:local)?rule (\w+):$", proc.stdout + proc.stderr, re.M))
     assert "dense" in resumed and not (resumed & finished), (resumed, finished)
-    # The resumed run's sfm is the killed run's, and COLMAP's threads make two sfm runs differ
-    # slightly: depths of two complete runs were measured 0.05 and 3.2 mm apart.
     difference = abs(depth(out) - depth(done))
     print(f"resumed run against the uninterrupted one: {difference * 1000:.3f} mm")
-    assert difference < 0.01
+    assert difference <= 1e-3

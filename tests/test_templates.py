@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import json
 import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -159,3 +161,38 @@ def test_rule_shares_one_set_per_model_and_refuses_clashing_names(barrel, tmp_pa
     other.write_bytes(barrel.mesh_path.read_bytes())
     with pytest.raises(ValueError, match="stands for two meshes"):
         dag.TemplateRule(SMALL, "res", {**dives, "d3": dive(c=("barrel", other))})
+
+
+def test_shading_is_lambertian_under_the_template_lights():
+    # A face towards the camera: cos of the four lights 1, 0.788, 0.788, 0.819 (by hand),
+    # light 0.68 + 0.22 * (1.6 + 2 * 0.8 * 0.788 + 0.5 * 0.819) = 1.3997; a face seen edge-on
+    # (normal along +x) gets the ambient and the light from -x only.
+    albedo = np.full((1, 3, 3), 100, np.uint8)
+    normals = np.array([[[0, 0, -1], [1, 0, 0], [0, 0, 1]]], np.float32)
+    mask = np.array([[True, True, False]])
+    rgb = vs.shade(albedo, normals, mask)
+    assert rgb[0, 0].tolist() == [140, 140, 140]
+    assert rgb[0, 1, 0] == round(100 * (0.68 + 0.22 * 0.8 * 0.6 / np.sqrt(1.61)))
+    assert rgb[0, 2, 0] == 100  # background keeps the unlit colour
+
+
+def test_template_renders_repeat_bit_for_bit_across_processes(tmp_path):
+    # Each run is a fresh process, as two workflow runs are: the GL driver's lit shader moved
+    # a few pixels of this set by a grey level in every such run (three of three differed),
+    # which moved burial depths by mm.
+    conf = {**SMALL, "n_viewpoints": 24, "n_inplane": 4, "crop_size": 420}
+    code = (
+        "import hashlib, sys; from poseidon.inputs.cad import load_registry;"
+        "from poseidon.pose import templates as tp, viewsphere as vs;"
+        "h = hashlib.sha256();"
+        f"conf = tp.make_conf({conf!r});"
+        "[h.update(t.rgb.tobytes()) for t in vs.render_templates(load_registry()['barrel'], conf)];"
+        "print(h.hexdigest())"
+    )
+    env = {**os.environ, "PYOPENGL_PLATFORM": "egl"}
+    runs = [
+        subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+        for _ in range(3)
+    ]
+    assert all(r.returncode == 0 for r in runs), runs[0].stderr[-2000:]
+    assert len({r.stdout.strip() for r in runs}) == 1

@@ -32,7 +32,7 @@ from poseidon.pose.features import BACKENDS, PATCH_SIZE, FeatureExtractor, load_
 from poseidon.pose.retrieval import Pca, TfIdf, build_tfidf, fit_pca, fit_vocabulary
 from poseidon.pose.viewsphere import Template, render_templates
 
-TEMPLATES_VERSION = "1"
+TEMPLATES_VERSION = "2"
 """Bumped when renders or files change meaning, so older sets are rebuilt, not reused."""
 
 default_conf = {

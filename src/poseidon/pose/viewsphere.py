@@ -20,7 +20,27 @@ LIGHTS = (
     Light(kind="directional", direction=(-0.6, 0.5, 1.0), intensity=0.8),
     Light(kind="directional", direction=(0.0, -0.7, 1.0), intensity=0.5),
 )
-AMBIENT = 0.1
+AMBIENT = 0.68
+DIFFUSE = 0.22
+"""Ambient light and the diffuse gain of LIGHTS, in units of the unlit colour: the grey levels
+that pyrender's lit shader gave the templates before (fitted on the barrel's, 2.3 levels RMS)."""
+
+
+def shade(albedo: np.ndarray, normals: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """Lambertian uint8 RGB of ``albedo`` (uint8, unlit) under LIGHTS and AMBIENT.
+
+    Shaded here, not by the GL driver: Mesa's llvmpipe lit shader moves a few dozen pixels of a
+    template set by one grey level from run to run (depth, masks, flat colours and normals
+    stay bit-identical), which changed template retrieval and burial depths by mm between runs.
+    """
+    light = np.full(mask.shape, AMBIENT, np.float32)
+    for lt in LIGHTS:
+        d = np.asarray(lt.direction, np.float32)
+        d /= np.linalg.norm(d)
+        light += np.float32(DIFFUSE * lt.intensity) * np.clip(-(normals @ d), 0.0, None)
+    rgb = albedo.astype(np.float32) * light[..., None]
+    rgb[~mask] = albedo[~mask]
+    return np.clip(np.rint(rgb), 0, 255).astype(np.uint8)
 
 
 def viewsphere(n: int) -> np.ndarray:
@@ -92,9 +112,10 @@ def render_templates(cad: CadModel, conf: Mapping, renderer: Renderer | None = N
                 T = np.eye(4)
                 T[:3, :3] = R_crop @ R_roll
                 T = T @ T_base
-                o = r.render([mesh], [T], K, lights=LIGHTS, ambient=AMBIENT)
+                o = r.render([mesh], [T], K, flat=True, normals=True)
                 mask = o.masks[0] & (o.depth > 0)
-                yield Template(index, v, k, o.color, o.depth, mask, K, T)
+                rgb = shade(o.color, o.normals, mask)
+                yield Template(index, v, k, rgb, o.depth, mask, K, T)
                 index += 1
     finally:
         if own:

@@ -49,6 +49,7 @@ default_conf = {
     "min_num_inliers": 15,
     "num_threads": -1,
     "seed": 0,
+    "deterministic": True,
 }
 
 
@@ -126,10 +127,17 @@ def matching_mode(conf: dict, n_images: int) -> str:
     return mode
 
 
+def serial_threads(conf: dict) -> int:
+    """Threads of matching and mapping: one where ``deterministic`` asks for runs that repeat
+    (COLMAP's threaded CPU matcher now and then returns other matches for a pair, and its
+    threaded bundle adjustment sums in another order), else the stage's."""
+    return 1 if conf["deterministic"] else conf["num_threads"]
+
+
 def match(database: Path, mode: str, conf: dict) -> None:
     """Match image pairs and verify them geometrically (two-view geometry)."""
     opts = pycolmap.FeatureMatchingOptions()
-    opts.num_threads = conf["num_threads"]
+    opts.num_threads = serial_threads(conf)
     verify = pycolmap.TwoViewGeometryOptions()
     verify.min_num_inliers = conf["min_num_inliers"]
     verify.ransac.random_seed = conf["seed"]
@@ -153,7 +161,7 @@ def map_incremental(
 ) -> pycolmap.Reconstruction:
     """Incremental mapping; the model with the most registered images."""
     opts = pycolmap.IncrementalPipelineOptions()
-    opts.num_threads = conf["num_threads"]
+    opts.num_threads = serial_threads(conf)
     opts.random_seed = conf["seed"]
     opts.min_num_matches = conf["min_num_inliers"]
     opts.ba_refine_focal_length = not fixed_intrinsics
@@ -347,6 +355,6 @@ def reconstruct(
             rec = map_incremental(database, image_dir, models, conf, fixed_intrinsics=True)
     enough = rec.num_reg_images() >= conf["principal_point_min_frames"]
     if conf["refine_principal_point"] and enough and known is None:
-        refine_principal_point(rec, conf["num_threads"])
+        refine_principal_point(rec, serial_threads(conf))
     rec.write(output_dir)
     return cameras_report(rec, names)

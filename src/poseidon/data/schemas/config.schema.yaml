@@ -53,6 +53,7 @@ properties:
       quadratic_overlap: {type: boolean}
       min_num_inliers: {type: integer, minimum: 5}
       seed: {type: integer, minimum: 0}
+      deterministic: {type: boolean}
     additionalProperties: false
   undistort:
     description: The lens taken out of the frames after structure-from-motion.
