@@ -3,17 +3,20 @@
 # EGL rendering and open3d, a virtual environment with environment.txt and the package), is
 # quick when all is there, then runs:
 #   bash run.sh             the main job: the bundled sample dive, end to end
-#   bash run.sh test        the tests, snakemake --lint, snakefmt and ruff
+#   bash run.sh test        the tests (as root: with a one-node SLURM cluster), snakemake --lint,
+#                           snakefmt and ruff
 #   bash run.sh CMD ...     any command inside the environment (e.g. snakemake -n)
 set -euo pipefail
 cd "$(dirname "$0")"
 
 VENV=${POSEIDON_VENV:-.venv}
 APT_PACKAGES=(libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri libusb-1.0-0 libgomp1)
+# The tests also start a one-node SLURM cluster (tests/slurm_cluster.py).
+TEST_APT_PACKAGES=(slurmctld slurmd slurm-client munge)
 
 ensure_system() {
     local missing=() p
-    for p in "${APT_PACKAGES[@]}"; do
+    for p in "${APT_PACKAGES[@]}" "$@"; do
         dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "ok installed" || missing+=("$p")
     done
     if ! command -v python3 >/dev/null; then missing+=(python3 python3-venv python3-pip); fi
@@ -40,7 +43,11 @@ ensure_venv() {
     fi
 }
 
-ensure_system
+if [ "${1:-run}" = test ] && [ "$(id -u)" = 0 ]; then
+    ensure_system "${TEST_APT_PACKAGES[@]}"
+else
+    ensure_system
+fi
 ensure_venv
 export PATH="$PWD/$VENV/bin:$PATH"
 export PYOPENGL_PLATFORM=egl

@@ -105,6 +105,11 @@ def main() -> None:
     parser.add_argument(
         "--sfm-only", action="store_true", help="only the sfm scaling (bench_workflow.py times all)"
     )
+    parser.add_argument(
+        "--threaded-too",
+        action="store_true",
+        help="sfm also with sfm.deterministic false (threaded matching and mapping)",
+    )
     args = parser.parse_args()
     root = args.work or Path(tempfile.mkdtemp(prefix="bench_reconstruct-"))
     dive = generate_dive(root / "dive", args.seed, n_objects=1, n_frames=80)
@@ -120,6 +125,11 @@ def main() -> None:
         seconds, mib = measure("sfm", conf=conf, images=images, out=out)
         rows.append({"stage": "sfm", "frames": n, "seconds": seconds, "peak_mib": mib})
         print(f"sfm {n} frames: {seconds:.1f} s, {mib:.0f} MiB", flush=True)
+        if args.threaded_too:
+            threaded = {**conf, "deterministic": False}
+            t_s, t_mib = measure("sfm", conf=threaded, images=images, out=root / f"threaded{n}")
+            rows.append({"stage": "sfm threaded", "frames": n, "seconds": t_s, "peak_mib": t_mib})
+            print(f"sfm threaded {n} frames: {t_s:.1f} s, {t_mib:.0f} MiB", flush=True)
         if n != 40 or args.sfm_only:
             continue
         for stage in ("undistort", "dense"):

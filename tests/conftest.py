@@ -118,3 +118,11 @@ def integration(tmp_path_factory) -> tuple[Path, Path]:
     root = tmp_path_factory.mktemp("integration")
     dive = generate_dive(root / "dive", name="itest", **INTEGRATION_CLIP)
     return dive, run_workflow(root, dive, **INTEGRATION_CONFIG)
+
+
+def pytest_collection_modifyitems(items):
+    """The cluster run (test_slurm.py) is submitted first and checked last: it mostly waits on
+    the scheduler, so the other tests run meanwhile."""
+    first = [i for i in items if i.name == "test_cluster_run_is_submitted"]
+    last = [i for i in items if i.name == "test_integration_dive_on_slurm"]
+    items[:] = first + [i for i in items if i not in first and i not in last] + last

@@ -156,3 +156,19 @@ def test_bad_backend_settings_stop_the_dag_naming_the_key(tmp_path):
     assert proc.returncode != 0
     assert "dense.cpu: unknown setting 'block_sise'" in out
     assert "templates.silhouette.n_rays: expected int, got '16'" in out
+
+
+def test_cluster_profile_gives_every_job_its_resources(tmp_path):
+    # The sample dive through the SLURM profile, dry: each job's threads, memory and run time
+    # as the scheduler will get them (run times scale with frames.max_frames, here 300).
+    cmd = [SNAKEMAKE, "-n", "--nolock", "--profile", "profiles/slurm", "--forceall"]
+    cmd += ["--config", f"results_dir={tmp_path / 'out'}"]
+    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    jobs = re.findall(r"^rule (\w+):\n(?:    .*\n)*?    resources: (.*)$", proc.stdout, re.M)
+    per_rule = {name: dict(kv.split("=", 1) for kv in res.split(", ")) for name, res in jobs}
+    assert {"sfm", "dense", "templates", "burial", "evaluate", "qa", "summary"} <= set(per_rule)
+    for name, res in per_rule.items():
+        assert int(res["mem_mb"]) >= 500 and int(res["runtime"]) >= 5, (name, res)
+    assert per_rule["sfm"]["runtime"] == "150" and per_rule["sfm"]["mem_mb"] == "4000"
+    assert int(per_rule["burial"]["mem_mb"]) >= 2 * 953  # its measured peak, 953 MiB

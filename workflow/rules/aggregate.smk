@@ -18,6 +18,9 @@ rule scale:
     conda:
         "../envs/poseidon.yaml"
     threads: 1
+    resources:
+        mem_mb=mem_mb(1000),
+        runtime=runtime(10),
     params:
         conf=config["scale"],
     script:
@@ -39,6 +42,9 @@ rule refine_pose:
     conda:
         "../envs/poseidon.yaml"
     threads: 1
+    resources:
+        mem_mb=mem_mb(1500),
+        runtime=runtime(15, per_frame=0.05),
     params:
         conf=config["refine_pose"],
         cad=get_cad,
@@ -62,6 +68,9 @@ rule burial:
     conda:
         "../envs/poseidon.yaml"
     threads: 1
+    resources:
+        mem_mb=mem_mb(2500),
+        runtime=runtime(10),
     params:
         conf=config["burial"],
         cad=get_cad,
@@ -86,6 +95,9 @@ rule evaluate:
     conda:
         "../envs/poseidon.yaml"
     threads: 1
+    resources:
+        mem_mb=mem_mb(1500),
+        runtime=runtime(30, per_frame=0.05),
     params:
         conf=config["evaluate"],
         cad=get_cad,

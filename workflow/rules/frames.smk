@@ -15,6 +15,9 @@ rule frames:
     conda:
         "../envs/poseidon.yaml"
     threads: 1
+    resources:
+        mem_mb=mem_mb(1000),
+        runtime=runtime(30),
     params:
         conf=get_frames_conf,
     script:
@@ -36,6 +39,9 @@ rule preprocess:
     conda:
         "../envs/poseidon.yaml"
     threads: 1
+    resources:
+        mem_mb=mem_mb(1000),
+        runtime=runtime(10, per_frame=0.02),
     params:
         crop=get_crop,
         conf=config["preprocess"],

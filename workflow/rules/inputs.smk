@@ -11,6 +11,9 @@ rule check_dive:
     conda:
         "../envs/poseidon.yaml"
     threads: 1
+    resources:
+        mem_mb=mem_mb(500),
+        runtime=runtime(5),
     params:
         content=get_dive_report,
     script:
@@ -29,6 +32,9 @@ rule check_object:
     conda:
         "../envs/poseidon.yaml"
     threads: 1
+    resources:
+        mem_mb=mem_mb(500),
+        runtime=runtime(5),
     params:
         content=get_object_manifest,
     script:

@@ -18,7 +18,8 @@ rule templates:
         "../envs/poseidon.yaml"
     threads: 2
     resources:
-        mem_mb=8000,
+        mem_mb=mem_mb(8000),
+        runtime=runtime(120),
     params:
         model="{model}",
         registry=config["cad_registry"],
@@ -43,7 +44,8 @@ rule coarse_pose:
         "../envs/poseidon.yaml"
     threads: 2
     resources:
-        mem_mb=4000,
+        mem_mb=mem_mb(4000),
+        runtime=runtime(20, per_frame=0.2),
     params:
         conf=config["coarse_pose"],
     script:

@@ -16,7 +16,8 @@ rule sfm:
         "../envs/poseidon.yaml"
     threads: 4
     resources:
-        mem_mb=4000,
+        mem_mb=mem_mb(4000),
+        runtime=runtime(30, per_frame=0.4),
     params:
         conf=config["sfm"],
         camera=get_camera,
@@ -42,7 +43,8 @@ rule undistort:
         "../envs/poseidon.yaml"
     threads: 2
     resources:
-        mem_mb=2000,
+        mem_mb=mem_mb(2000),
+        runtime=runtime(10, per_frame=0.02),
     params:
         conf=config["undistort"],
     script:
@@ -65,7 +67,8 @@ rule dense:
         "../envs/poseidon.yaml"
     threads: 4
     resources:
-        mem_mb=6000,
+        mem_mb=mem_mb(6000),
+        runtime=runtime(20, per_frame=0.2),
     params:
         conf=config["dense"],
     script:
@@ -91,7 +94,8 @@ rule segment_cloud:
         "../envs/poseidon.yaml"
     threads: 2
     resources:
-        mem_mb=3000,
+        mem_mb=mem_mb(3000),
+        runtime=runtime(15, per_frame=0.05),
     params:
         conf=config["segment_cloud"],
     script:

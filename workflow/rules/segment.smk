@@ -18,7 +18,8 @@ rule segment:
         "../envs/poseidon.yaml"
     threads: 4
     resources:
-        mem_mb=6000,
+        mem_mb=mem_mb(6000),
+        runtime=runtime(20, per_frame=0.1),
     params:
         conf=SEGMENT.conf,
         prompt=SEGMENT.prompt,
@@ -38,6 +39,9 @@ rule fetch_models:
     conda:
         "../envs/poseidon.yaml"
     threads: 1
+    resources:
+        mem_mb=mem_mb(4000),
+        runtime=runtime(60),
     params:
         models=configured_models(config),
     script:

@@ -36,6 +36,9 @@ rule qa:
     conda:
         "../envs/poseidon.yaml"
     threads: 1
+    resources:
+        mem_mb=mem_mb(1500),
+        runtime=runtime(10),
     params:
         conf=config["survey"]["qa"],
         cad=get_cad,
@@ -60,6 +63,9 @@ rule uncertainty:
     conda:
         "../envs/poseidon.yaml"
     threads: 1
+    resources:
+        mem_mb=mem_mb(2500),
+        runtime=runtime(30, per_frame=0.1),
     params:
         conf=config["uncertainty"],
         stages=get_stage_confs,
@@ -94,6 +100,9 @@ rule dive_table:
     conda:
         "../envs/poseidon.yaml"
     threads: 1
+    resources:
+        mem_mb=mem_mb(1000),
+        runtime=runtime(10),
     params:
         objects=get_dive_objects,
         labelled=get_dive_labelled,
@@ -129,6 +138,9 @@ rule maps:
     conda:
         "../envs/poseidon.yaml"
     threads: 1
+    resources:
+        mem_mb=mem_mb(1500),
+        runtime=runtime(15),
     params:
         objects=get_dive_objects,
         conf=get_map_conf,
@@ -178,6 +190,9 @@ rule results_table:
     conda:
         "../envs/poseidon.yaml"
     threads: 1
+    resources:
+        mem_mb=mem_mb(1000),
+        runtime=runtime(10),
     params:
         labelled=get_dive_labelled,
         title=get_dive_title,
@@ -203,6 +218,9 @@ rule summary:
     conda:
         "../envs/poseidon.yaml"
     threads: 1
+    resources:
+        mem_mb=mem_mb(1000),
+        runtime=runtime(10),
     script:
         "../scripts/summary.py"
 

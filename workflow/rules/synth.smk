@@ -11,6 +11,9 @@ rule sample_dive:
     conda:
         "../envs/poseidon.yaml"
     threads: 1
+    resources:
+        mem_mb=mem_mb(2000),
+        runtime=runtime(30),
     params:
         synth=config["sample_dive"],
     script:

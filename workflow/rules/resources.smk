@@ -1,0 +1,20 @@
+# What each job asks a scheduler for: memory from the peak resident sets measured by
+# benchmarks/bench_workflow.py (40 frames of 1280x720; figures/bench_workflow.json) with at
+# least 2x headroom and room for the foundation models, doubled on each retry; run time in
+# minutes, for the stages whose cost grows with the clip sized by frames.max_frames.
+import math
+
+MAX_FRAMES = config["frames"]["max_frames"] or 1000
+
+
+def mem_mb(base):
+    """Memory in MB: ``base`` on the first attempt, ``base`` x attempt after."""
+    return lambda wildcards, attempt: base * attempt
+
+
+def runtime(base, per_frame=0.0):
+    """Wall time in minutes: ``base`` plus ``per_frame`` for each frame sfm may keep, scaled
+    by the attempt."""
+    return lambda wildcards, attempt: math.ceil(
+        (base + per_frame * MAX_FRAMES) * attempt
+    )
