@@ -1,9 +1,10 @@
 """Snakemake-level runs of the survey rules: a real run over hand-made stage files, the report,
 and which jobs a changed plane threshold schedules (burial and what follows, nothing before).
 
-The survey rules run now through a small Snakefile that includes common, inputs, aggregate and
-survey; the stage files upstream of ``scale`` are made by ``survey_scene.object_results``. The
-last test dry-runs the repository's own Snakefile and waits for the full DAG.
+The survey rules run now through a small Snakefile that includes common, resources, inputs,
+aggregate and survey; the stage files upstream of ``scale`` are made by
+``survey_scene.object_results``. The last test dry-runs the repository's own Snakefile and waits
+for the full DAG.
 """
 
 from __future__ import annotations
@@ -48,6 +49,7 @@ configfile: "config/config.yaml"
 validate(config, "{REPO}/workflow/schemas/config.schema.yaml")
 
 include: "{RULES}/common.smk"
+include: "{RULES}/resources.smk"
 include: "{RULES}/inputs.smk"
 include: "{RULES}/aggregate.smk"
 include: "{RULES}/survey.smk"

@@ -19,7 +19,7 @@ import time
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TextIO
+from typing import TYPE_CHECKING, TextIO
 
 import cv2
 import numpy as np
@@ -30,7 +30,9 @@ from poseidon.inputs.cad import CadModel, load_registry, model_from_mesh
 from poseidon.pose.crops import patch_centres_px, patch_points
 from poseidon.pose.features import BACKENDS, PATCH_SIZE, FeatureExtractor, load_extractor
 from poseidon.pose.retrieval import Pca, TfIdf, build_tfidf, fit_pca, fit_vocabulary
-from poseidon.pose.viewsphere import Template, render_templates
+
+if TYPE_CHECKING:
+    from poseidon.pose.viewsphere import Template
 
 TEMPLATES_VERSION = "2"
 """Bumped when renders or files change meaning, so older sets are rebuilt, not reused."""
@@ -185,6 +187,8 @@ def build_templates(
             px.append(patch_centres_px(b.rgb.shape[0])[valid].astype(np.float32))
             pts.append(p3[valid].astype(np.float32))
         batch.clear()
+
+    from poseidon.pose.viewsphere import render_templates  # GL only where templates are built
 
     for tpl in render_templates(cad, conf):
         _write_images(out, tpl)
