@@ -97,8 +97,8 @@ def check_host() -> None:
     packages, or a slurm.conf that this module did not write (a real cluster)."""
     if os.geteuid() != 0:
         raise ClusterUnavailable("the test cluster needs root (slurmd runs jobs as any user)")
-    if shutil.which("apt-get") is None and missing_packages():
-        raise ClusterUnavailable("no apt-get to install " + " ".join(PACKAGES))
+    if shutil.which("dpkg-query") is None or shutil.which("apt-get") is None:
+        raise ClusterUnavailable("not a Debian machine (no dpkg-query, apt-get)")
     if CONF.exists() and MARK not in CONF.read_text():
         raise ClusterUnavailable(f"{CONF} belongs to another cluster; not overwriting it")
 

@@ -75,8 +75,8 @@ def test_unknown_intrinsics_recover_cameras_and_focal(clip, estimated):
     assert s["rms"] < 0.01, s
     assert abs(s["focal"]) < 0.05, s  # the initial guess, 1.2 x 480 px, is 54 % off
     assert cameras["reprojection_error_px"] < 1.0
-    # A distortion-free lens: what radial distortion sfm finds moves no pixel by 2 px (up to
-    # 1.43 px measured, at the corners; COLMAP's threads make runs differ).
+    # A distortion-free lens: what radial distortion sfm finds moves no pixel by 2 px (1.43 px
+    # measured once at the corners, when sfm still matched and mapped on several threads).
     camera = colmap_camera.colmap_camera(cameras["camera"])
     assert camera.model.name == "RADIAL"
     assert undistort.lens_shift_px(camera) < 2.0, camera

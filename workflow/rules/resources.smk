@@ -1,7 +1,8 @@
 # What each job asks a scheduler for: memory from the peak resident sets measured by
 # benchmarks/bench_workflow.py (40 frames of 1280x720; figures/bench_workflow.json) with at
 # least 2x headroom and room for the foundation models, doubled on each retry; run time in
-# minutes, for the stages whose cost grows with the clip sized by frames.max_frames.
+# minutes, for the stages whose cost grows with the clip sized by frames.max_frames (1000
+# frames assumed where it is null: every sharp frame kept).
 import math
 
 MAX_FRAMES = config["frames"]["max_frames"] or 1000
