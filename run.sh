@@ -11,8 +11,10 @@ cd "$(dirname "$0")"
 
 VENV=${POSEIDON_VENV:-.venv}
 APT_PACKAGES=(libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri libusb-1.0-0 libgomp1)
-# The tests also start a one-node SLURM cluster (tests/slurm_cluster.py).
-TEST_APT_PACKAGES=(slurmctld slurmd slurm-client munge)
+# The tests also start a one-node SLURM cluster (tests/slurm_cluster.py) and open the HTML map
+# and the 3D scenes in headless Chromium with no network (tests/test_map_browser.py, test_scene.py;
+# libjs-three gives the scene test three.js's glTF loader).
+TEST_APT_PACKAGES=(slurmctld slurmd slurm-client munge chromium-headless-shell libjs-three)
 
 ensure_system() {
     local missing=() p

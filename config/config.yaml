@@ -382,8 +382,9 @@ survey:
     colormap: viridis
     # Object ids are written beside the points when a dive has at most this many objects.
     label_objects: 30
-    # Web tiles under the HTML map, loaded by the browser (a folium/xyzservices name, e.g.
-    # OpenStreetMap or Esri.OceanBasemap); null: no tiles, points on a blank background.
+    # Web tiles under the HTML map, loaded by the browser when it is online (a folium/xyzservices
+    # name, e.g. OpenStreetMap or Esri.OceanBasemap); offline, or null: a blank background. The
+    # page itself needs no internet (Leaflet is written into it).
     tiles: OpenStreetMap
     # Width in pixels of the QA picture embedded in each popup of the HTML map.
     thumbnail_px: 420

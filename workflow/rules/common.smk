@@ -220,6 +220,10 @@ def get_dive_qa(wildcards):
     return _per_object(wildcards, "qa/burial.png")
 
 
+def get_dive_scenes(wildcards):
+    return _per_object(wildcards, "scene.glb")
+
+
 def get_dive_metrics(wildcards):
     return _per_object(wildcards, "metrics.json", list(get_dive_labelled(wildcards)))
 

@@ -47,6 +47,36 @@ rule qa:
         "../scripts/qa.py"
 
 
+rule scene:
+    input:
+        burial=f"{RESULTS}/{{dive}}/{{object}}/burial.json",
+        scaled=f"{RESULTS}/{{dive}}/{{object}}/scaled",
+        mesh=get_cad_mesh,
+    output:
+        scene=report(
+            f"{RESULTS}/{{dive}}/{{object}}/scene.glb",
+            caption="../report/scene.rst",
+            category="3D scenes",
+            subcategory="{dive}",
+            labels={"object": "{object}", "file": "scene.glb"},
+        ),
+    log:
+        f"{RESULTS}/{{dive}}/{{object}}/logs/scene.log",
+    benchmark:
+        f"{RESULTS}/{{dive}}/{{object}}/benchmarks/scene.tsv"
+    conda:
+        "../envs/poseidon.yaml"
+    threads: 1
+    resources:
+        mem_mb=mem_mb(1500),
+        runtime=runtime(10),
+    params:
+        cad=get_cad,
+        half_m=config["burial"]["floor_radius_m"],
+    script:
+        "../scripts/scene.py"
+
+
 rule uncertainty:
     input:
         hypotheses=f"{RESULTS}/{{dive}}/{{object}}/hypotheses.json",
@@ -116,6 +146,7 @@ rule maps:
         table=f"{RESULTS}/{{dive}}/burial.csv",
         regions=f"{RESULTS}/{{dive}}/regions.csv",
         qa=get_dive_qa,
+        scenes=get_dive_scenes,
     output:
         png=report(
             f"{RESULTS}/{{dive}}/burial_map.png",
@@ -228,6 +259,7 @@ rule summary:
 OBJECT_PRODUCTS.extend(
     f"{RESULTS}/{{dive}}/{{object}}/qa/{name}.png" for name in ("frames", "burial")
 )
+OBJECT_PRODUCTS.append(f"{RESULTS}/{{dive}}/{{object}}/scene.glb")
 if config["uncertainty"]["enabled"]:
     OBJECT_PRODUCTS.append(f"{RESULTS}/{{dive}}/{{object}}/uncertainty.json")
 DIVE_PRODUCTS.extend(

@@ -1,7 +1,8 @@
 """The dive's interactive burial map (folium): ``burial_map.html``.
 
 The same points as the PNG map over web tiles (or a blank background); each popup holds the
-object's numbers and its QA picture, embedded in the file, so it can be moved alone.
+object's numbers and its QA picture, embedded in the file, so it can be moved alone. The page
+carries Leaflet and jQuery itself (``web_assets``) and opens without internet.
 Estimates flagged ``low_confidence`` are dashed magenta rings in their own layer.
 """
 
@@ -9,6 +10,7 @@ from __future__ import annotations
 
 import base64
 import html
+import os
 from pathlib import Path
 
 import cv2
@@ -23,6 +25,7 @@ from poseidon.survey.png_map import (
     depth_limits,
     ok_depths,
 )
+from poseidon.survey.web_assets import inline_assets
 
 
 def thumbnail(path: Path, width: int) -> str:
@@ -42,14 +45,26 @@ def _fmt(value, digits=2, scale=1.0, unit="") -> str:
     return "–" if not np.isfinite(v) else f"{scale * v:.{digits}f}{unit}"
 
 
+def _relative(path, page: Path) -> str | None:
+    """``path`` as seen from the folder of ``page`` (links survive moving the results)."""
+    if not path:
+        return None
+    return Path(os.path.relpath(Path(path).resolve(), Path(page).resolve().parent)).as_posix()
+
+
 def _is_low(row) -> bool:
     """Whether a table row (itertuples) is an estimate flagged low_confidence."""
     return row.status == "ok" and bool(getattr(row, "low_confidence", False))
 
 
 LEGEND_HTML = (
-    "<div style='position: fixed; bottom: 24px; left: 12px; z-index: 9999; background: white;"
-    " padding: 6px 8px; border: 1px solid #888; font-size: 12px'>"
+    "<div class='poseidon-legend' style='position: fixed; bottom: 24px; left: 12px;"
+    " z-index: 9999; background: white; padding: 6px 8px; border: 1px solid #888;"
+    " font-size: 12px'>"
+    "<b>burial depth (m)</b><br>"
+    "<div style='width: 160px; height: 10px; background: linear-gradient(to right, {ramp})'>"
+    "</div><div style='display: flex; justify-content: space-between; width: 160px'>"
+    "<span>{vmin:.2f}</span><span>{vmid:.2f}</span><span>{vmax:.2f}</span></div>"
     "<svg width='16' height='16'><circle cx='8' cy='8' r='6' fill='#7fbf7f' stroke='black'/>"
     "</svg> burial depth estimate<br>"
     "<svg width='16' height='16'><circle cx='8' cy='8' r='6' fill='#7fbf7f' stroke='{low}'"
@@ -59,8 +74,20 @@ LEGEND_HTML = (
 )
 
 
-def popup_html(row, picture: str | None, width: int) -> str:
-    """The popup of one object: its numbers and (a data URI of) its QA picture."""
+def legend_html(colours: list[str], vmin: float, vmax: float) -> str:
+    """The legend box: the depth colour ramp with its limits, and the three kinds of point."""
+    return LEGEND_HTML.format(
+        ramp=", ".join(colours),
+        vmin=vmin,
+        vmid=(vmin + vmax) / 2,
+        vmax=vmax,
+        low=LOW_CONFIDENCE_HTML["color"],
+    )
+
+
+def popup_html(row, picture: str | None, width: int, scene: str | None = None) -> str:
+    """The popup of one object: its numbers, (a data URI of) its QA picture and a link to its
+    3D scene (``scene``: a path relative to the page)."""
     depth = _fmt(row.burial_depth_m, 2, 1, " m")
     if np.isfinite(row.burial_depth_lo_m):
         depth += f" ({row.burial_depth_lo_m:.2f}–{row.burial_depth_hi_m:.2f})"
@@ -95,14 +122,27 @@ def popup_html(row, picture: str | None, width: int) -> str:
         if not (isinstance(v, float) and np.isnan(v))
     )
     img = f"<img src='{picture}' width='{width}'>" if picture else ""
-    return f"<b>{html.escape(row.object_id)}</b><table style='font-size:12px'>{cells}</table>{img}"
+    link = (
+        f"<br><a href='{html.escape(scene, quote=True)}' download>3D scene (scene.glb)</a>"
+        if scene
+        else ""
+    )
+    return (
+        f"<b>{html.escape(row.object_id)}</b><table style='font-size:12px'>{cells}</table>"
+        f"{img}{link}"
+    )
 
 
 def burial_map_html(
-    table: pd.DataFrame, regions: pd.DataFrame, pictures: dict, out: Path, conf=None
+    table: pd.DataFrame,
+    regions: pd.DataFrame,
+    pictures: dict,
+    out: Path,
+    conf=None,
+    scenes: dict | None = None,
 ) -> Path:
-    """Write the interactive map; ``pictures[object_id]`` is its QA picture (PNG) if any."""
-    import branca.colormap
+    """Write the interactive map; ``pictures[object_id]`` is its QA picture (PNG) if any,
+    ``scenes[object_id]`` its scene.glb, linked from the popup."""
     import folium
 
     conf = {**MAP_CONF, **(conf or {})}
@@ -113,14 +153,17 @@ def burial_map_html(
     vmin, vmax = depth_limits(located, conf["depth_limits_m"])
     cmap = matplotlib.colormaps[conf["colormap"]]
     colours = [matplotlib.colors.to_hex(cmap(x)) for x in np.linspace(0, 1, 9)]
-    scale = branca.colormap.LinearColormap(colours, vmin=vmin, vmax=vmax)
-    scale.caption = "burial depth (m)"
+
+    def scale(depth: float) -> str:
+        return matplotlib.colors.to_hex(cmap((depth - vmin) / max(vmax - vmin, 1e-9)))
+
     m = folium.Map(
         location=[located["lat"].mean(), located["lon"].mean()],
         tiles=conf["tiles"],
         control_scale=True,
         zoom_start=16,
     )
+    inline_assets(m)
     predicted = folium.FeatureGroup(name="predicted burial depth").add_to(m)
     flagged_group = folium.FeatureGroup(name="predicted, low confidence").add_to(m)
     labels = folium.FeatureGroup(name="labelled burial depth", show=False).add_to(m)
@@ -141,7 +184,10 @@ def burial_map_html(
             fill_color=colour,
             fill_opacity=0.9,
             tooltip=tip + (" (low confidence)" if low else ""),
-            popup=folium.Popup(popup_html(row, uri, width), max_width=width + 40),
+            popup=folium.Popup(
+                popup_html(row, uri, width, _relative((scenes or {}).get(row.object_id), out)),
+                max_width=width + 40,
+            ),
             **edge,
         ).add_to(flagged_group if low else predicted)
         if np.isfinite(row.labelled_burial_depth_m):
@@ -169,10 +215,7 @@ def burial_map_html(
         folium.Circle(
             [r.lat, r.lon], radius=r.radius_m + 30.0, color="red", fill=False, tooltip=text
         ).add_to(circles)
-    scale.add_to(m)
-    m.get_root().html.add_child(
-        folium.Element(LEGEND_HTML.replace("{low}", LOW_CONFIDENCE_HTML["color"]))
-    )
+    m.get_root().html.add_child(folium.Element(legend_html(colours, vmin, vmax)))
     folium.LayerControl(collapsed=False).add_to(m)
     m.fit_bounds(
         [

@@ -19,15 +19,18 @@ def run(
     html: Path,
     objects: list[str],
     qa: list[str] = (),
+    scenes: list[str] = (),
     conf: Mapping | None = None,
     title: str = "",
 ) -> tuple[Path, Path]:
     """``png`` (burial_map.png) and ``html`` (burial_map.html) of the dive's ``table``
     (burial.csv) and ``regions`` (regions.csv); ``qa`` are the objects' QA pictures in the
-    order of ``objects``, embedded in the HTML popups."""
+    order of ``objects``, embedded in the HTML popups; ``scenes`` their scene.glb files, linked
+    from the popups by a path relative to the page."""
     rows, areas = read_table(table), read_regions(regions)
     pictures = dict(zip(objects, qa, strict=True)) if qa else {}
     burial_map_png(rows, areas, png, conf, title)
-    burial_map_html(rows, areas, pictures, html, conf)
+    links = dict(zip(objects, scenes, strict=True)) if scenes else {}
+    burial_map_html(rows, areas, pictures, html, conf, scenes=links)
     print(f"wrote {png} and {html}", file=sys.stderr)
     return Path(png), Path(html)
