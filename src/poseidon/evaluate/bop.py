@@ -190,7 +190,7 @@ def vsd(
     return errors
 
 
-def _floor_mesh(T_floor2cam: np.ndarray, T_obj2cam: np.ndarray, half_extent: float):
+def floor_mesh(T_floor2cam: np.ndarray, T_obj2cam: np.ndarray, half_extent: float):
     """Square in the floor plane z=0, centred below the object, normal +z (into water)."""
     import trimesh
 
@@ -243,7 +243,7 @@ def vsd_from_poses(
     if T_floor2cam is None:
         depth_test = depth_gt
     else:
-        floor = _floor_mesh(T_floor2cam, T_gt, floor_half_extent)
+        floor = floor_mesh(T_floor2cam, T_gt, floor_half_extent)
         depth_test = depth_of([mesh, floor], [T_gt, T_floor2cam])
     taus = np.asarray(tau_fractions, dtype=float) * float(diameter)
     return vsd(depth_est, depth_gt, depth_test, K, delta, taus, cost_type)

@@ -68,6 +68,16 @@ class PoseScorer:
         return out
 
 
+def image_size(gt: dict, cams: dict) -> tuple[int, int]:
+    """(width, height) the scores use: gt.json's, else the undistorted frames' (cameras.json),
+    else twice the labelled principal point."""
+    K = np.asarray(gt["K"], dtype=float)
+    any_cam = next(iter(cams.get("frames", {}).values()), {})
+    width = int(gt.get("width") or any_cam.get("width") or round(2 * K[0, 2]))
+    height = int(gt.get("height") or any_cam.get("height") or round(2 * K[1, 2]))
+    return width, height
+
+
 def _gt_frames(gt: dict):
     for stem, entry in sorted(gt["frames"].items()):
         T_floor = entry.get("T_floor2cam")
@@ -121,9 +131,7 @@ def run(
     gt, pose, burial = read_json(gt), read_json(pose), read_json(burial)
     hyps, cams = read_json(hypotheses), read_json(cameras)
     K = np.asarray(gt["K"], dtype=float)
-    any_cam = next(iter(cams.get("frames", {}).values()), {})
-    width = int(gt.get("width") or any_cam.get("width") or round(2 * K[0, 2]))
-    height = int(gt.get("height") or any_cam.get("height") or round(2 * K[1, 2]))
+    width, height = image_size(gt, cams)
     scorer = PoseScorer(cad, K, width, height, conf["vsd"])
     result = {
         "units": "m",
