@@ -20,6 +20,7 @@ include: "workflow/rules/synth.smk"
 include: "workflow/rules/pose.smk"
 include: "workflow/rules/aggregate.smk"
 include: "workflow/rules/survey.smk"
+include: "workflow/rules/export.smk"
 
 
 rule all:

@@ -396,6 +396,16 @@ survey:
     grid_step_m: 0.25
     grid_half_m: 1.5
 
+# --- export: the dive's poses in the BOP challenge format (results/<dive>/bop/) ---
+export:
+  bop:
+    # Write results/<dive>/bop/ for every dive: the final and the monocular top-1 poses as
+    # BOP results, the CAD models and, where labelled, the ground truth (docs/CONTRACTS.md).
+    enabled: true
+    # METHOD of the results files METHOD_DATASET-test.csv and METHODmono_DATASET-test.csv
+    # (letters and digits only; DATASET is the dive name's letters and digits).
+    method: poseidon
+
 # --- uncertainty: burial depth spread over random frame subsets (paper section 5.1) ---
 uncertainty:
   # Rerun scale, refine_pose and burial on random subsets of each object's frames and

@@ -243,3 +243,31 @@ def get_dive_title(wildcards):
 
 def get_stage_confs(wildcards):
     return {k: config[k] for k in ("scale", "refine_pose", "burial")}
+
+
+# Input functions of export.smk.
+
+
+def get_dive_cads(wildcards):
+    """get_cad of each of the dive's objects, by object id."""
+    objects = DIVES[wildcards.dive].objects
+    return {
+        o: {
+            "cad_model": obj.cad_model,
+            "cad_path": str(obj.cad_path),
+            "registry": config["cad_registry"],
+        }
+        for o, obj in sorted(objects.items())
+    }
+
+
+def get_bop_export_inputs(wildcards):
+    """Every object's poses, hypotheses, cameras and burial, the labels and the CAD meshes."""
+    inputs = {
+        name: _per_object(wildcards, f"{name}.json")
+        for name in ("pose", "hypotheses", "cameras", "burial")
+    }
+    inputs["gt"] = list(get_dive_labelled(wildcards).values())
+    objects = DIVES[wildcards.dive].objects.values()
+    inputs["meshes"] = sorted({str(obj.cad_path) for obj in objects})
+    return inputs

@@ -254,6 +254,17 @@ properties:
           grid_half_m: {type: number, exclusiveMinimum: 0}
         additionalProperties: false
     additionalProperties: false
+  export:
+    description: Exports of the dive's poses for other tools.
+    type: object
+    properties:
+      bop:
+        type: object
+        properties:
+          enabled: {type: boolean}
+          method: {type: string, pattern: "^[A-Za-z0-9]+$"}
+        additionalProperties: false
+    additionalProperties: false
   uncertainty:
     description: Burial depth spread over random subsets of the frames.
     type: object
