@@ -367,3 +367,21 @@ def test_bad_method_and_dive_names():
         bop_export.dataset_name("-_.")
     assert bop_export.image_ids(["000010", "000002"]) == {"000002": 2, "000010": 10}
     assert bop_export.image_ids(["b", "a"]) == {"a": 0, "b": 1}
+
+
+@pytest.mark.slow
+def test_integration_run_writes_bop_files_that_score_as_its_metrics_csv(integration):
+    """The real workflow's bop_export (in the default DAG): the exported final and monocular
+    poses, scored with BOP's conventions, give that run's metrics.csv and metrics.json."""
+    _, out = integration
+    dive = out / "itest"
+    metrics = {p.parent.name: p for p in dive.glob("*/metrics.json")}
+    assert metrics
+    worst = compare(
+        dive / "bop",
+        dive / "metrics.csv",
+        metrics,
+        "poseidon_itest-test.csv",
+        "poseidonmono_itest-test.csv",
+    )
+    print(f"largest difference from the run's scores: {worst:.3g}")
