@@ -11,23 +11,10 @@ import pytest
 
 os.environ["HF_HUB_OFFLINE"] = "1"
 
-from poseidon.inputs.models import MissingModelError, save_random_dinov2  # noqa: E402
+from poseidon.inputs.models import MissingModelError  # noqa: E402
 from poseidon.pose.features import BACKENDS, load_extractor  # noqa: E402
 from poseidon.pose.features.silhouette import ray_lengths  # noqa: E402
-
-
-def build_tiny_dinov2(folder: Path) -> Path:
-    """DINOv2 with registers, random weights, 3 blocks of width 32, saved like a hub model."""
-    return save_random_dinov2(
-        folder,
-        hidden_size=32,
-        num_hidden_layers=3,
-        num_attention_heads=2,
-        mlp_ratio=2,
-        patch_size=14,
-        image_size=56,
-        num_register_tokens=4,
-    )
+from tiny_models import build_tiny_dinov2  # noqa: E402
 
 
 @pytest.fixture(scope="module")

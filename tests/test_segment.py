@@ -32,7 +32,7 @@ from poseidon.segment.segment import (  # noqa: E402
     segment_frames,
 )
 from poseidon.segment.sheet import masks_sheet  # noqa: E402
-from test_models import build_tiny_models  # noqa: E402
+from tiny_models import build_tiny_models  # noqa: E402
 
 SNAKEMAKE = str(Path(sys.executable).with_name("snakemake"))
 
