@@ -163,6 +163,26 @@ def test_rule_shares_one_set_per_model_and_refuses_clashing_names(barrel, tmp_pa
         dag.TemplateRule(SMALL, "res", {**dives, "d3": dive(c=("barrel", other))})
 
 
+def test_rule_checks_the_weights_only_where_the_dag_needs_them(barrel, tmp_path, monkeypatch):
+    from types import SimpleNamespace as NS
+
+    import huggingface_hub.constants
+
+    from poseidon.inputs.models import MissingModelError
+
+    monkeypatch.setattr(huggingface_hub.constants, "HF_HUB_CACHE", str(tmp_path / "hub"))
+    conf = {**SMALL, "backend": "dinov2", "dinov2": {"models_dir": str(tmp_path / "none")}}
+    dives = {"d1": NS(objects={"a": NS(cad_model="barrel", cad_path=barrel.mesh_path)})}
+    rule = dag.TemplateRule(conf, str(tmp_path / "res"), dives)  # fetch_models can still run
+    with pytest.raises(MissingModelError, match=r"^templates: dinov2 model 'facebook/dinov2"):
+        rule.mesh(NS(model="barrel"))
+    with pytest.raises(MissingModelError, match="poseidon fetch-models"):
+        rule.folder(NS(dive="d1", object="a"))
+    (tmp_path / "res" / "d1" / "a").mkdir(parents=True)
+    (tmp_path / "res" / "d1" / "a" / "hypotheses.json").write_text("{}")
+    assert rule.folder(NS(dive="d1", object="a")).endswith(tp.template_key(conf, barrel.mesh_path))
+
+
 def test_shading_is_lambertian_under_the_template_lights():
     # A face towards the camera: cos of the four lights 1, 0.788, 0.788, 0.819 (by hand),
     # light 0.68 + 0.22 * (1.6 + 2 * 0.8 * 0.788 + 0.5 * 0.819) = 1.3997; a face seen edge-on

@@ -87,8 +87,10 @@ class TemplateRule:
     """Input functions of the templates and coarse_pose rules: one template set per CAD model
     of the configured dives, at ``<results>/templates/<model>/<key>``.
 
-    Keys are computed once, when the DAG is built; so are the backend's checks (missing
-    weights stop the run before any job starts, unless the set is already there).
+    Keys are computed once, when the Snakefile is read. The backend is checked when the DAG
+    first asks for a set that is not there or for an object without hypotheses.json: missing
+    weights stop the run before any job starts, and targets without templates (``fetch_models``)
+    still run.
     """
 
     def __init__(self, section: Mapping, results: str, dives: Mapping):
@@ -105,19 +107,30 @@ class TemplateRule:
                         f"{self.meshes[obj.cad_model]} and {mesh}; rename one of the files"
                     )
         self.keys = {m: template_key(self.section, p) for m, p in self.meshes.items()}
-        missing = [m for m in self.meshes if not (Path(self._path(m)) / "templates.json").exists()]
-        if missing:
-            make_extractor(self.section).check()
+        self._checked = False
 
     def _path(self, model: str) -> str:
         return f"{self.results}/templates/{model}/{self.keys[model]}"
 
+    def check(self) -> None:
+        """MissingModelError (``templates: ...``) if the backend's weights are absent; once."""
+        if not self._checked:
+            try:
+                make_extractor(self.section).check()
+            except MissingModelError as exc:
+                raise MissingModelError(f"templates: {exc}") from None
+            self._checked = True
+
     def mesh(self, w) -> str:
         """The mesh of the template set's CAD model (``{model}`` wildcard)."""
+        if not (Path(self._path(w.model)) / "templates.json").exists():
+            self.check()
         return self.meshes[w.model]
 
     def folder(self, w) -> str:
         """The template set of the object's CAD model (``{dive}``, ``{object}`` wildcards)."""
+        if not Path(f"{self.results}/{w.dive}/{w.object}/hypotheses.json").exists():
+            self.check()  # coarse_pose describes the frames with the same backend
         return self._path(self.dives[w.dive].objects[w.object].cad_model)
 
 
