@@ -41,11 +41,12 @@ def test_dinov2_tokens_of_the_chosen_layer(tiny_dinov2):
     import torch
     from transformers import AutoModel
 
-    conf = {"models": {"dinov2": str(tiny_dinov2)}, "layer": 1, "device": "cpu"}
+    conf = {"models": {"dinov2": str(tiny_dinov2)}, "layer": 1, "device": "cpu", "batch_size": 1}
     ext = load_extractor("dinov2", conf)
     images, masks = _crops(2, 70)
     out = ext.describe(images, masks)
     assert out.shape == (2, 5, 5, 32) and out.dtype == np.float32
+    assert ext.info == {"device": "cpu", "model": str(tiny_dinov2), "forward_passes": 2}
     assert len(ext.model.encoder.layer) == 2  # blocks after the chosen one are dropped
 
     # The same tokens by hand: hidden state after block 1, final LayerNorm, no CLS/registers.

@@ -137,6 +137,8 @@ def test_grounded_sam_real_path_on_tiny_models(tiny_models, tmp_path):
     conf = tiny_conf(tiny_models, box_threshold=0.0, text_threshold=0.0)
     report = read_json(segment_frames(conf, inputs, tmp_path / "masks", tmp_path / "masks.json"))
     assert report["backend"] == "grounded_sam" and report["n_frames"] == 3
+    models = {k: str(v) for k, v in tiny_models.items()}
+    assert report["info"] == {"device": "cpu", "models": models, "batches": 2}  # 2 + 1 frames
     segmenter = load_segmenter("grounded_sam", conf["grounded_sam"])
     rgb = [cv2.imread(str(p))[..., ::-1] for p in images.values()]
     prompt = "Seabed underwater junk"

@@ -253,6 +253,7 @@ def build_templates(
             "key": template_key(conf, cad.mesh_path),
             "backend": conf["backend"],
             "backend_conf": extractor.describe_params(),
+            "backend_info": extractor.info,
             "conf": conf,
             "n_templates": len(cams),
             "n_descriptors": int(len(desc)),

@@ -22,7 +22,8 @@ class Dinov2(FeatureExtractor):
 
     Weights load through ``poseidon.inputs.models`` (never downloaded); when they are missing
     the run stops with its message naming the model and ``poseidon fetch-models``. Pixels are
-    normalised with the model's own processor statistics (ImageNet's for DINOv2).
+    normalised with the model's own processor statistics (ImageNet's for DINOv2). ``info``
+    records the device, the folder the model loaded from and the forward passes run.
     """
 
     name = "dinov2"
@@ -73,6 +74,7 @@ class Dinov2(FeatureExtractor):
         self._std = torch.tensor(std, device=self._device).view(1, 3, 1, 1)
         self._n_skip = 1 + int(getattr(model.config, "num_register_tokens", 0))
         self._model = model
+        self.info.update(device=device, model=model.name_or_path, forward_passes=0)
         return model
 
     def check(self) -> None:
@@ -113,4 +115,5 @@ class Dinov2(FeatureExtractor):
                 # last_hidden_state is the final LayerNorm of the last kept block's tokens.
                 tokens = model(pixel_values=x).last_hidden_state[:, self._n_skip :]
                 out.append(tokens.reshape(len(x), g, g, -1).float().cpu().numpy())
+                self.info["forward_passes"] += 1
         return np.concatenate(out)

@@ -41,7 +41,11 @@ def _read_rgb(path) -> np.ndarray:
 
 
 class GroundedSam(Segmenter):
-    """Grounding DINO's top box for the prompt, segmented by SAM; batched on CPU or GPU."""
+    """Grounding DINO's top box for the prompt, segmented by SAM; batched on CPU or GPU.
+
+    ``info`` (masks.json) records the device, the folders the models loaded from, and the
+    number of batches.
+    """
 
     name = "grounded_sam"
     default_conf = {
@@ -78,6 +82,10 @@ class GroundedSam(Segmenter):
             )
             sam, sam_proc = load_pretrained("sam", names["sam"], folder, device)
             self._models = (detector, det_proc, sam, sam_proc, device)
+            self.info.update(
+                device=device,
+                models={"grounding_dino": detector.name_or_path, "sam": sam.name_or_path},
+            )
         return self._models
 
     def detect(self, images: list[np.ndarray], prompt: str) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -135,6 +143,7 @@ class GroundedSam(Segmenter):
             batch = stems[start : start + size]
             images = [_read_rgb(inputs.images[s]) for s in batch]
             tops = [top_box(*found) for found in self.detect(images, prompt)]
+            self.info["batches"] = self.info.get("batches", 0) + 1
             hit = [i for i, top in enumerate(tops) if top is not None]
             masks = self.masks_in_boxes([images[i] for i in hit], [tops[i][0] for i in hit])
             for i, stem in enumerate(batch):
