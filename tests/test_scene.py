@@ -51,8 +51,9 @@ def posed_object(tmp_path):
     frames = {}
     for stem, c in centres.items():
         R_cam2floor = Rotation.from_euler("x", 180 + 35, degrees=True).as_matrix()
-        frames[stem] = {"K": K, "T_cam2world": (T_floor2world @ make_T(R_cam2floor, c)).tolist()}
-    write_json(scaled / "cameras.json", {"width": 640, "height": 480, "K": K, "frames": frames})
+        T_cam2world = T_floor2world @ make_T(R_cam2floor, c)
+        frames[stem] = {"K": K, "T_cam2world": T_cam2world.tolist(), "width": 640, "height": 480}
+    write_json(scaled / "cameras.json", {"status": "ok", "frames": frames, "failed": []})
     burial = {
         "status": "ok",
         "cad_model": "barrel",

@@ -89,11 +89,11 @@ def build_scene(burial: dict, scaled: Path, cad: CadModel, half: float) -> trime
             plane_patch(half), node_name="seafloor_plane", geom_name="seafloor_plane"
         )
         cams = read_json(Path(scaled) / "cameras.json")
-        size = (cams["width"], cams["height"])
         depth = 0.08 * half
         for stem, cam in sorted(cams.get("frames", {}).items()):
             T = T_world2scene @ np.asarray(cam["T_cam2world"])
-            frustum = camera_frustum(T, np.asarray(cam.get("K", cams["K"])), size, depth)
+            size = (cam["width"], cam["height"])
+            frustum = camera_frustum(T, np.asarray(cam["K"]), size, depth)
             scene.add_geometry(frustum, node_name=f"camera_{stem}", geom_name=f"camera_{stem}")
     scene.metadata.update(_extras(burial, frame))
     return scene
