@@ -23,7 +23,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("page", type=Path)
     parser.add_argument("--out", type=Path, default=REPO / "docs" / "burial_map_offline.png")
-    parser.add_argument("--size", default="1100,750", help="window width,height in pixels")
+    parser.add_argument("--size", default="1100,1000", help="window width,height in pixels")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         opened = browser.with_popups_opened(args.page, Path(tmp) / "page.html", keep_open=True)
