@@ -171,9 +171,6 @@ def build_dive(root: Path, seed: int = 0) -> dict:
         cams = {
             "units": "m",
             "stage": "undistort",
-            "K": K,
-            "width": WIDTH,
-            "height": HEIGHT,
             "frames": {s: {"K": K, "width": WIDTH, "height": HEIGHT} for s in stems},
         }
         docs = {
@@ -316,6 +313,7 @@ def test_export_units_rows_and_labels(exported):
     for index, oid in enumerate(dive["objects"]):
         scene = mapping["scenes"][str(index + 1)]
         assert scene["object_id"] == oid and scene["cad_model"] == dive["cads"][oid]["cad_model"]
+        assert (scene["width"], scene["height"]) == (WIDTH, HEIGHT)
         pose = read_json(dive["pose"][index])["frames"]
         top1 = read_json(dive["hypotheses"][index])["frames"]
         for im, stem in scene["images"].items():
@@ -358,6 +356,23 @@ def test_export_units_rows_and_labels(exported):
     assert len(targets) == 16 and {t["scene_id"] for t in targets} == {1, 2}
     assert not (ds / "test/000003/scene_gt.json").exists()
     assert (ds / "test/000003/scene_camera.json").exists()
+
+
+def test_symmetries_go_to_millimetres():
+    """Offsets and discrete translations (meters in models.yaml) are written in mm."""
+    T = make_T(Rotation.from_euler("z", 180, degrees=True).as_matrix(), [0.01, -0.02, 0.3])
+    out = bop_export.bop_symmetries(
+        {
+            "symmetries_continuous": [{"axis": [0, 0, 1], "offset": [0.05, 0, -0.1]}],
+            "symmetries_discrete": [T.ravel().tolist()],
+        }
+    )
+    assert out["symmetries_continuous"] == [
+        {"axis": [0.0, 0.0, 1.0], "offset": [50.0, 0.0, -100.0]}
+    ]
+    disc = np.array(out["symmetries_discrete"][0]).reshape(4, 4)
+    np.testing.assert_allclose(disc[:3, 3], [10.0, -20.0, 300.0])
+    np.testing.assert_allclose(disc[:3, :3], T[:3, :3], atol=1e-15)
 
 
 def test_bad_method_and_dive_names():

@@ -69,9 +69,10 @@ def test_the_integration_dive_map_renders_offline(integration, tmp_path):
         rows = list(csv.DictReader(fh))
     paths, popups = rendered(out / "itest" / "burial_map.html", tmp_path)
     assert len(popups) == len(rows) >= 1
+    assert all(row["status"] == "ok" for row in rows)
     for row in rows:
         popup = next(p for p in popups if f"<b>{row['object_id']}</b>" in p)
         assert f"{float(row['burial_depth_m']):.2f} m" in popup
-        link = re.search(r'href="([^"]+scene\.glb)"', popup).group(1)
-        assert (out / "itest" / link).is_file()
+        link = re.search(r'href="([^"]+scene\.glb)"', popup)
+        assert link is not None and (out / "itest" / link.group(1)).is_file()
     assert len(paths) >= len(rows)

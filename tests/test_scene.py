@@ -15,6 +15,15 @@ from poseidon.core.ply import PointCloud, write_ply
 from poseidon.inputs.cad import load_registry
 from poseidon.survey.scene import run as run_scene
 
+GLTF_TO_FLOOR = np.array([[1, 0, 0, 0], [0, 0, -1, 0], [0, 1, 0, 0], [0, 0, 0, 1.0]])
+"""glTF's +y up world back to the floor frame (+z up): (x, y, z) -> (x, -z, y)."""
+
+
+def floor_box(node: dict) -> tuple[np.ndarray, np.ndarray]:
+    """A node's glTF world bounding box (what three.js reports) in the floor frame."""
+    lo, hi = np.asarray(node["min"]), np.asarray(node["max"])
+    return np.array([lo[0], -hi[2], lo[1]]), np.array([hi[0], -lo[2], hi[1]])
+
 
 def make_T(R, t) -> np.ndarray:
     T = np.eye(4)
@@ -78,7 +87,7 @@ def test_scene_holds_every_part_in_the_floor_frame(posed_object):
     assert {"camera_000001", "camera_000002"} <= names
     dumped = {n: scene.geometry[scene.graph[n][1]] for n in names}
     world = {
-        n: trimesh.transform_points(np.asarray(g.vertices), scene.graph[n][0])
+        n: trimesh.transform_points(np.asarray(g.vertices), GLTF_TO_FLOOR @ scene.graph[n][0])
         for n, g in dumped.items()
     }
     posed = trimesh.transform_points(cad.load_mesh().vertices, T_obj2floor)
@@ -119,14 +128,16 @@ def test_a_browser_gltf_viewer_reads_the_scene(posed_object):
     seen = browser.gltf_in_browser(out, folder)
     nodes = seen["nodes"]
     assert nodes["object_cloud"]["type"] == "Points" and nodes["cad_above"]["type"] == "Mesh"
+    # the viewer sees the floor lying: the plane is flat along glTF's up axis (+y)
+    assert abs(nodes["seafloor_plane"]["min"][1]) < 1e-9 > abs(nodes["seafloor_plane"]["max"][1])
     assert {"floor_cloud", "cad_buried", "seafloor_plane", "camera_000001"} <= set(nodes)
     posed = trimesh.transform_points(cad.load_mesh().vertices, T_obj2floor)
-    lo = np.minimum(nodes["cad_above"]["min"], nodes["cad_buried"]["min"])
-    hi = np.maximum(nodes["cad_above"]["max"], nodes["cad_buried"]["max"])
+    (lo_a, hi_a), (lo_b, hi_b) = floor_box(nodes["cad_above"]), floor_box(nodes["cad_buried"])
+    lo, hi = np.minimum(lo_a, lo_b), np.maximum(hi_a, hi_b)
     np.testing.assert_allclose(lo, posed.min(0), atol=1e-5)
     np.testing.assert_allclose(hi, posed.max(0), atol=1e-5)
-    assert nodes["cad_buried"]["min"][2] == pytest.approx(-0.12, abs=1e-5)
-    np.testing.assert_allclose(nodes["seafloor_plane"]["max"], [2.5, 2.5, 0], atol=1e-6)
+    assert lo_b[2] == pytest.approx(-0.12, abs=1e-5)
+    np.testing.assert_allclose(floor_box(nodes["seafloor_plane"])[1], [2.5, 2.5, 0], atol=1e-6)
     assert seen["extras"]["burial_depth_m"] == pytest.approx(0.12)
 
 
@@ -140,7 +151,7 @@ def test_the_integration_objects_scene_matches_its_burial(integration, tmp_path)
     assert {"object_cloud", "floor_cloud", "cad_above", "seafloor_plane"} <= set(dumped)
     assert sum(n.startswith("camera_") for n in dumped) == burial["frames_registered"]
     z = {
-        n: trimesh.transform_points(np.asarray(scene.geometry[g].vertices), T)[:, 2]
+        n: trimesh.transform_points(np.asarray(scene.geometry[g].vertices), GLTF_TO_FLOOR @ T)[:, 2]
         for n, (T, g) in dumped.items()
     }
     lowest = z["cad_buried"].min() if "cad_buried" in z else z["cad_above"].min()
@@ -148,7 +159,7 @@ def test_the_integration_objects_scene_matches_its_burial(integration, tmp_path)
     assert np.median(np.abs(z["floor_cloud"])) < 2 * burial["plane"]["rmse_m"] + 1e-3
     if browser.chromium() is not None and browser.three_js():
         nodes = browser.gltf_in_browser(obj / "scene.glb", tmp_path)["nodes"]
-        low = min(nodes[n]["min"][2] for n in ("cad_above", "cad_buried") if n in nodes)
+        low = min(floor_box(nodes[n])[0][2] for n in ("cad_above", "cad_buried") if n in nodes)
         assert low == pytest.approx(-burial["burial_depth_m"], abs=1e-4)
         assert nodes["floor_cloud"]["count"] == len(
             scene.geometry[dumped["floor_cloud"][1]].vertices

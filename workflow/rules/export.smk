@@ -1,5 +1,5 @@
 # The dive's poses for other tools: the BOP challenge format, so bop_toolkit's scripts can
-# score a labelled dive (docs/CONTRACTS.md). Needs survey.smk (its input functions) before it.
+# score a labelled dive (docs/CONTRACTS.md). Its input functions are in common.smk.
 
 
 rule bop_export:

@@ -146,7 +146,6 @@ rule maps:
         table=f"{RESULTS}/{{dive}}/burial.csv",
         regions=f"{RESULTS}/{{dive}}/regions.csv",
         qa=get_dive_qa,
-        scenes=get_dive_scenes,
     output:
         png=report(
             f"{RESULTS}/{{dive}}/burial_map.png",
@@ -174,6 +173,8 @@ rule maps:
         runtime=runtime(15),
     params:
         objects=get_dive_objects,
+        # linked from the popups, not read: a rewritten scene does not redraw the map
+        scenes=get_dive_scenes,
         conf=get_map_conf,
         title=get_dive_title,
     script:

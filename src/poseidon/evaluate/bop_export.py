@@ -102,11 +102,12 @@ def csv_row(scene_id: int, im_id: int, obj_id: int, score, R, t_m, time_s) -> st
 
 
 def _bbox(mask: np.ndarray) -> list[int]:
-    """[x, y, width, height] of a mask's pixels; -1s where it is empty (as BOP)."""
+    """[x, y, width, height] of a mask's pixels, width and height as max - min (bop_toolkit's
+    calc_2d_bbox); -1s where it is empty (as BOP)."""
     ys, xs = np.nonzero(mask)
     if len(xs) == 0:
         return [-1, -1, -1, -1]
-    return [int(xs.min()), int(ys.min()), int(np.ptp(xs) + 1), int(np.ptp(ys) + 1)]
+    return [int(xs.min()), int(ys.min()), int(np.ptp(xs)), int(np.ptp(ys))]
 
 
 def gt_info(renderer, mesh, T_gt: np.ndarray, T_floor2cam, K: np.ndarray) -> dict:
@@ -139,7 +140,6 @@ def _scene_camera(ids: dict, gt: dict | None, cams: dict) -> dict:
     out = {}
     for stem, im_id in ids.items():
         K = gt["K"] if gt is not None else cams.get("frames", {}).get(stem, {}).get("K")
-        K = cams.get("K") if K is None else K
         if K is not None:
             out[str(im_id)] = {"cam_K": _matrix(K), "depth_scale": 1.0}
     return out
@@ -201,7 +201,7 @@ def run(
         for name, obj_id in obj_ids.items():
             mesh = by_name[name].load_mesh()
             mesh.apply_scale(MM)
-            mesh.export(ds / folder / f"obj_{obj_id:06d}.ply", encoding="ascii")
+            mesh.export(ds / folder / f"obj_{obj_id:06d}.ply", encoding="ascii", vertex_normal=True)
         write_json(
             ds / folder / "models_info.json",
             {str(obj_ids[n]): model_info(by_name[n]) for n in names},
@@ -253,8 +253,11 @@ def run(
             write_json(scene / "scene_gt.json", scene_gt)
             write_json(scene / "scene_gt_info.json", scene_info)
             targets += tg
+        any_frame = next(iter(cams.get("frames", {}).values()), {})
         width, height = (
-            image_size(gt, cams) if gt is not None else (cams.get("width"), cams.get("height"))
+            image_size(gt, cams)
+            if gt is not None
+            else (any_frame.get("width"), any_frame.get("height"))
         )
         mapping["scenes"][str(scene_id)] = {
             "object_id": oid,

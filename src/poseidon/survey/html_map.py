@@ -1,8 +1,9 @@
 """The dive's interactive burial map (folium): ``burial_map.html``.
 
 The same points as the PNG map over web tiles (or a blank background); each popup holds the
-object's numbers and its QA picture, embedded in the file, so it can be moved alone. The page
-carries Leaflet and jQuery itself (``web_assets``) and opens without internet.
+object's numbers and its QA picture, embedded in the file, and a link to the object's scene.glb
+(relative: it resolves while the page stays in its dive folder). The page carries Leaflet and
+jQuery itself (``web_assets``) and opens without internet.
 Estimates flagged ``low_confidence`` are dashed magenta rings in their own layer.
 """
 

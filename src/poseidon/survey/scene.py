@@ -1,12 +1,13 @@
-"""The scene stage: one object's 3D result as ``scene.glb``, for MeshLab, CloudCompare or a
-browser glTF viewer.
+"""The scene stage: one object's 3D result as ``scene.glb``, for MeshLab, Blender or a browser
+glTF viewer.
 
-Everything is in the floor frame of burial.json, in meters (+z up, out of the sediment, origin
-on the plane below the object), as glTF wants: the object and floor clouds (their colours), the
+Every node is in the floor frame of burial.json, in meters (+z up, out of the sediment, origin
+on the plane below the object), under one root node ``floor_frame`` that turns +z into glTF's
++y up, so that viewers show the floor lying: the object and floor clouds (their colours), the
 posed CAD model cut by the plane (``cad_above`` blue, ``cad_buried`` orange, as the QA picture),
-a square patch of the fitted plane and a small frustum per registered camera. The burial numbers
-ride along in the scene's ``extras``. Where an upstream stage failed, what exists is written in
-the frame of the scaled (or unscaled) reconstruction and ``extras`` says why.
+a see-through square of the fitted plane and a small frustum per registered camera. The burial
+numbers ride along in the scene's ``extras``. Where an upstream stage failed, what exists is
+written in the frame of the reconstruction and ``extras`` says why and in which units.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import trimesh
+from trimesh.visual.material import PBRMaterial
 
 from poseidon.core.io import read_json
 from poseidon.core.ply import read_ply
@@ -25,6 +27,9 @@ from poseidon.qa.drawing import split_at_floor
 
 PLANE_COLOUR = (90, 160, 90, 110)
 CAMERA_COLOUR = (230, 50, 50, 255)
+ROOT = "floor_frame"
+Z_UP_TO_Y_UP = np.array([[1, 0, 0, 0], [0, 0, 1, 0], [0, -1, 0, 0], [0, 0, 0, 1.0]])
+"""The root node's transform: floor (x, y, z) to glTF (x, z, -y), a quarter turn about x."""
 MAX_POINTS = 300_000
 """Clouds larger than this are thinned evenly (a viewer stays responsive, the file small)."""
 CLOUDS = {"object_cloud": (220, 120, 40), "floor_cloud": (120, 120, 120)}
@@ -46,10 +51,12 @@ def cloud_node(path: Path, T: np.ndarray, default_colour) -> trimesh.PointCloud 
 
 
 def plane_patch(half: float) -> trimesh.Trimesh:
-    """The fitted plane as a square of side ``2 half`` at z = 0, both faces drawn."""
+    """The fitted plane as a see-through square of side ``2 half`` at z = 0, seen from both
+    sides (the buried part shows through)."""
     v = np.array([[-half, -half, 0], [half, -half, 0], [half, half, 0], [-half, half, 0.0]])
-    patch = trimesh.Trimesh(v, [[0, 1, 2], [0, 2, 3], [0, 2, 1], [0, 3, 2]], process=False)
-    patch.visual.face_colors = PLANE_COLOUR
+    patch = trimesh.Trimesh(v, [[0, 1, 2], [0, 2, 3]], process=False)
+    material = PBRMaterial(baseColorFactor=PLANE_COLOUR, alphaMode="BLEND", doubleSided=True)
+    patch.visual = trimesh.visual.TextureVisuals(material=material)
     return patch
 
 
@@ -64,38 +71,46 @@ def camera_frustum(T_cam2scene: np.ndarray, K, size, depth: float) -> trimesh.Tr
     return frustum
 
 
-def _extras(burial: dict, frame: str) -> dict:
-    extras = {k: burial.get(k) for k in EXTRAS}
-    return {**extras, "units": "m", "frame": frame}
+def _frame_and_units(burial: dict, scaled: Path) -> tuple[str, str]:
+    """What the nodes' coordinates are: the floor frame in meters, or for a failed object the
+    reconstruction, in meters only where scale succeeded."""
+    if burial.get("status") == "ok":
+        return "floor (burial.json T_floor2world), +z up", "m"
+    cams = Path(scaled) / "cameras.json"
+    scaled_ok = cams.is_file() and read_json(cams).get("status") == "ok"
+    return "reconstruction", "m" if scaled_ok else "unscaled"
 
 
 def build_scene(burial: dict, scaled: Path, cad: CadModel, half: float) -> trimesh.Scene:
     """The scene of one object from its burial.json content and scaled/ folder."""
     scene = trimesh.Scene()
+    scene.graph.update(frame_from=scene.graph.base_frame, frame_to=ROOT, matrix=Z_UP_TO_Y_UP)
     ok = burial.get("status") == "ok"
     T_world2scene = invert(np.asarray(burial["T_floor2world"])) if ok else np.eye(4)
-    frame = "floor (burial.json T_floor2world), +z up" if ok else "reconstruction (scaled)"
+    frame, units = _frame_and_units(burial, scaled)
+
+    def add(geometry, name: str) -> None:
+        scene.add_geometry(geometry, node_name=name, geom_name=name, parent_node_name=ROOT)
+
     for name, colour in CLOUDS.items():
         path = Path(scaled) / f"cloud_{name.split('_')[0]}.ply"
         node = cloud_node(path, T_world2scene, colour) if path.is_file() else None
         if node is not None:
-            scene.add_geometry(node, node_name=name, geom_name=name)
+            add(node, name)
     if ok:
         above, buried = split_at_floor(cad.load_mesh(), burial["T_obj2floor"])
         for name, part in (("cad_above", above), ("cad_buried", buried)):
             if part is not None:
-                scene.add_geometry(part, node_name=name, geom_name=name)
-        scene.add_geometry(
-            plane_patch(half), node_name="seafloor_plane", geom_name="seafloor_plane"
-        )
+                add(part, name)
+        add(plane_patch(half), "seafloor_plane")
         cams = read_json(Path(scaled) / "cameras.json")
         depth = 0.08 * half
         for stem, cam in sorted(cams.get("frames", {}).items()):
             T = T_world2scene @ np.asarray(cam["T_cam2world"])
             size = (cam["width"], cam["height"])
             frustum = camera_frustum(T, np.asarray(cam["K"]), size, depth)
-            scene.add_geometry(frustum, node_name=f"camera_{stem}", geom_name=f"camera_{stem}")
-    scene.metadata.update(_extras(burial, frame))
+            add(frustum, f"camera_{stem}")
+    scene.metadata.update({k: burial.get(k) for k in EXTRAS}, units=units, frame=frame)
     return scene
 
 
@@ -105,7 +120,9 @@ def run(*, burial: Path, scaled: Path, scene: Path, cad: dict | CadModel, half_m
     patch (burial's floor_radius_m)."""
     content = build_scene(read_json(burial), Path(scaled), cad_for(cad), half_m)
     if not content.geometry:
-        content.add_geometry(trimesh.PointCloud(np.zeros((1, 3))), node_name="no_estimate")
+        content.add_geometry(
+            trimesh.PointCloud(np.zeros((1, 3))), node_name="no_estimate", parent_node_name=ROOT
+        )
     Path(scene).parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(scene).with_suffix(".tmp.glb")
     content.export(tmp, file_type="glb")
