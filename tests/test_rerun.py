@@ -26,7 +26,10 @@ from survey_scene import object_results
 
 SNAKEMAKE = str(Path(sys.executable).with_name("snakemake"))
 RULES = REPO / "workflow" / "rules"
-BURIAL_AND_AFTER = {"burial", "evaluate", "qa", "dive_table", "maps", "results_table", "summary"}
+BURIAL_AND_AFTER = {
+    *("burial", "evaluate", "qa", "scene", "dive_table", "maps", "results_table", "summary"),
+    "bop_export",
+}
 BEFORE_BURIAL = {
     "scale",
     "refine_pose",
@@ -193,6 +196,7 @@ def test_plane_threshold_reruns_burial_and_what_follows(survey):
         "burial": 1,
         "evaluate": 1,
         "qa": 1,
+        "scene": 1,
         "dive_table": 1,
         "maps": 1,
         "results_table": 1,
