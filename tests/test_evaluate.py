@@ -273,7 +273,7 @@ class RayCastRenderer:
     def __init__(self, width, height):
         self.width, self.height = width, height
 
-    def render(self, meshes, poses, K):
+    def render(self, meshes, poses, K, **_):
         u, v = np.meshgrid(np.arange(self.width), np.arange(self.height))
         rays = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones(u.shape)], -1)
         rays = rays.reshape(-1, 3)

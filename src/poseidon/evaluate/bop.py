@@ -59,6 +59,25 @@ def _as_sym_array(syms: Sequence[np.ndarray]) -> np.ndarray:
     return S
 
 
+def _sym_poses(R_gt: np.ndarray, t_gt: np.ndarray, syms) -> tuple[np.ndarray, np.ndarray]:
+    """Rotations (S, 3, 3) and translations (S, 3) of the labelled pose composed with every
+    symmetry: ``x -> R_gt (S_R x + S_t) + t_gt``."""
+    S = _as_sym_array(syms)
+    R_gt = np.asarray(R_gt, dtype=float)
+    t_gt = np.asarray(t_gt, dtype=float).reshape(3)
+    return R_gt @ S[:, :3, :3], S[:, :3, 3] @ R_gt.T + t_gt
+
+
+SYM_CHUNK_POINTS = 1_000_000
+"""Vertex-symmetry pairs held at once when scoring a pose against all its symmetries."""
+
+
+def _sym_chunks(n_syms: int, n_pts: int, most: int):
+    step = max(1, min(most, SYM_CHUNK_POINTS // max(n_pts, 1)))
+    for start in range(0, n_syms, step):
+        yield slice(start, min(start + step, n_syms))
+
+
 def mssd(
     R_est: np.ndarray,
     t_est: np.ndarray,
@@ -71,16 +90,25 @@ def mssd(
 
     ``min over S of max over x of ||R_est x + t_est - (R_gt (S_R x + S_t) + t_gt)||`` with
     ``pts`` the (N, 3) model vertices in meters and ``syms`` 4x4 object-frame symmetries.
+    The offset of a vertex between the two poses is ``A_S x + d_S``, so its squared length is
+    a quadratic form in ``x``: one matrix product scores every vertex under every symmetry
+    (hundreds of symmetries for a barrel) instead of posing the model once per symmetry.
     """
     pts = np.asarray(pts, dtype=float)
-    R_gt = np.asarray(R_gt, dtype=float)
-    t_gt = np.asarray(t_gt, dtype=float).reshape(3)
-    pts_est = pts @ np.asarray(R_est, dtype=float).T + np.asarray(t_est, dtype=float).reshape(3)
+    Rs, ts = _sym_poses(R_gt, t_gt, syms)
+    A = np.asarray(R_est, dtype=float)[None] - Rs
+    d = np.asarray(t_est, dtype=float).reshape(1, 3) - ts
+    M = np.einsum("ski,skj->sij", A, A)
+    c = np.einsum("ski,sk->si", A, d)
+    x, y, z = pts.T
+    features = np.column_stack([x * x, y * y, z * z, 2 * x * y, 2 * x * z, 2 * y * z, 2 * pts])
+    coef = np.column_stack([M[:, 0, 0], M[:, 1, 1], M[:, 2, 2], M[:, 0, 1], M[:, 0, 2], M[:, 1, 2], c])
+    offset = (d * d).sum(axis=1)
     best = np.inf
-    for S in _as_sym_array(syms):
-        pts_gt = pts @ (R_gt @ S[:3, :3]).T + (R_gt @ S[:3, 3] + t_gt)
-        best = min(best, float(np.linalg.norm(pts_est - pts_gt, axis=1).max()))
-    return best
+    for part in _sym_chunks(len(Rs), len(pts), len(Rs)):
+        d2 = features @ coef[part].T + offset[part]
+        best = min(best, float(d2.max(axis=0).min()))
+    return float(np.sqrt(max(best, 0.0)))
 
 
 def mspd(
@@ -95,18 +123,29 @@ def mspd(
     """Maximum Symmetry-Aware Projection Distance in pixels (Hodan et al. 2020).
 
     As :func:`mssd` but the distance is between the projections with the 3x3 intrinsics
-    ``K``; all posed vertices must lie in front of the camera.
+    ``K``; all posed vertices must lie in front of the camera. The symmetries are posed a few
+    dozen at a time with one matrix product each (cache-sized blocks).
     """
     pts = np.asarray(pts, dtype=float)
-    R_gt = np.asarray(R_gt, dtype=float)
-    t_gt = np.asarray(t_gt, dtype=float).reshape(3)
-    pts_est = pts @ np.asarray(R_est, dtype=float).T + np.asarray(t_est, dtype=float).reshape(3)
-    uv_est = project(pts_est, K)[0]
+    K = np.asarray(K, dtype=float)
+    fx, fy = K[0, 0], K[1, 1]
+    p_est = pts @ np.asarray(R_est, dtype=float).T + np.asarray(t_est, dtype=float).reshape(3)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u_est = (p_est[:, 0] / p_est[:, 2])[:, None]
+        v_est = (p_est[:, 1] / p_est[:, 2])[:, None]
+    Rs, ts = _sym_poses(R_gt, t_gt, syms)
     best = np.inf
-    for S in _as_sym_array(syms):
-        pts_gt = pts @ (R_gt @ S[:3, :3]).T + (R_gt @ S[:3, 3] + t_gt)
-        best = min(best, float(np.linalg.norm(uv_est - project(pts_gt, K)[0], axis=1).max()))
-    return best
+    for part in _sym_chunks(len(Rs), len(pts), 32):
+        R, t = Rs[part], ts[part]
+        n = len(R)
+        P = pts @ R.transpose(2, 1, 0).reshape(3, 3 * n)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            z = P[:, 2 * n :] + t[:, 2]
+            du = ((P[:, :n] + t[:, 0]) / z - u_est) * fx
+            dv = ((P[:, n : 2 * n] + t[:, 1]) / z - v_est) * fy
+        d2 = du * du + dv * dv
+        best = min(best, float(d2.max(axis=0).min()))
+    return float(np.sqrt(best))
 
 
 def re(R_est: np.ndarray, R_gt: np.ndarray) -> float:
@@ -201,6 +240,37 @@ def floor_mesh(T_floor2cam: np.ndarray, T_obj2cam: np.ndarray, half_extent: floa
     return trimesh.Trimesh(vertices=vertices, faces=[[0, 1, 2], [0, 2, 3]], process=False)
 
 
+def _depth(renderer, meshes, poses, K: np.ndarray, width: int, height: int) -> np.ndarray:
+    """z-depth of ``meshes`` at ``poses``: the renderer's depth pass only (no colour, no masks)."""
+    depth = renderer.render(meshes, poses, K, color=False, masks=False).depth
+    depth = np.asarray(depth, dtype=float)
+    if depth.shape != (height, width):
+        raise ValueError(f"renderer gave depth of shape {depth.shape}, not {(height, width)}")
+    return depth
+
+
+def vsd_reference(
+    renderer,
+    mesh,
+    T_gt: np.ndarray,
+    K: np.ndarray,
+    width: int,
+    height: int,
+    T_floor2cam: np.ndarray | None = None,
+    floor_half_extent: float = 10.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The labelled object's depth and the test depth (the object plus, when ``T_floor2cam``
+    is given, a square of the seafloor plane of half side ``floor_half_extent`` m centred below
+    it, so the sediment hides the buried part of both poses): what every estimate of one frame
+    is compared with, rendered once per frame."""
+    K = np.asarray(K, dtype=float)
+    depth_gt = _depth(renderer, [mesh], [T_gt], K, width, height)
+    if T_floor2cam is None:
+        return depth_gt, depth_gt
+    floor = floor_mesh(T_floor2cam, T_gt, floor_half_extent)
+    return depth_gt, _depth(renderer, [mesh, floor], [T_gt, T_floor2cam], K, width, height)
+
+
 def vsd_from_poses(
     renderer,
     mesh,
@@ -216,35 +286,28 @@ def vsd_from_poses(
     tau_fractions: Sequence[float] = VSD_TAU_FRACTIONS,
     cost_type: str = "step",
     floor_half_extent: float = 10.0,
+    reference: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> list[float]:
     """VSD of a pose estimate, rendering the depth maps (one error per tau fraction).
 
     ``renderer`` follows ``poseidon.geometry.render.Renderer`` (``render(meshes, poses, K)`` with
     ``.depth`` z-depth in meters); None builds ``Renderer(width, height)``. ``mesh`` is a
     ``trimesh.Trimesh`` in meters, ``T_est`` / ``T_gt`` are 4x4 ``T_obj2cam`` (OpenCV).
-    The test depth is the gt object plus, when ``T_floor2cam`` is given, a square of the
-    seafloor plane (half side ``floor_half_extent`` m, centred below the gt object), so the
-    sediment hides the buried part of both poses. Taus are ``tau_fractions * diameter``.
+    The test depth is :func:`vsd_reference`'s (``reference``: its result for this ``T_gt``,
+    to score many estimates of one frame with one render each). Taus are
+    ``tau_fractions * diameter``.
     """
     if renderer is None:
         from poseidon.geometry.render import Renderer
 
         renderer = Renderer(width, height)
     K = np.asarray(K, dtype=float)
-
-    def depth_of(meshes, poses) -> np.ndarray:
-        depth = np.asarray(renderer.render(meshes, poses, K).depth, dtype=float)
-        if depth.shape != (height, width):
-            raise ValueError(f"renderer gave depth of shape {depth.shape}, not {(height, width)}")
-        return depth
-
-    depth_est = depth_of([mesh], [T_est])
-    depth_gt = depth_of([mesh], [T_gt])
-    if T_floor2cam is None:
-        depth_test = depth_gt
-    else:
-        floor = floor_mesh(T_floor2cam, T_gt, floor_half_extent)
-        depth_test = depth_of([mesh, floor], [T_gt, T_floor2cam])
+    if reference is None:
+        reference = vsd_reference(
+            renderer, mesh, T_gt, K, width, height, T_floor2cam, floor_half_extent
+        )
+    depth_gt, depth_test = reference
+    depth_est = _depth(renderer, [mesh], [T_est], K, width, height)
     taus = np.asarray(tau_fractions, dtype=float) * float(diameter)
     return vsd(depth_est, depth_gt, depth_test, K, delta, taus, cost_type)
 

@@ -33,6 +33,17 @@ class PoseScorer:
         self.K = np.asarray(K, dtype=float)
         self.width, self.height = int(width), int(height)
         self.renderer = Renderer(self.width, self.height) if vsd else None
+        self._reference = (None, None)
+
+    def reference(self, T_gt: np.ndarray, T_floor2cam) -> tuple[np.ndarray, np.ndarray]:
+        """VSD's labelled and test depths of one frame, rendered once for all its estimates."""
+        key = (T_gt.tobytes(), None if T_floor2cam is None else T_floor2cam.tobytes())
+        if self._reference[0] != key:
+            ref = ev.vsd_reference(
+                self.renderer, self.mesh, T_gt, self.K, self.width, self.height, T_floor2cam
+            )
+            self._reference = (key, ref)
+        return self._reference[1]
 
     def errors(self, T_est: np.ndarray | None, T_gt: np.ndarray, T_floor2cam=None) -> dict:
         if T_est is None:
@@ -53,6 +64,7 @@ class PoseScorer:
                 self.height,
                 self.diameter,
                 T_floor2cam,
+                reference=self.reference(np.asarray(T_gt, float), T_floor2cam),
             )
         return out
 
