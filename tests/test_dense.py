@@ -4,6 +4,7 @@ scored against the true surfaces of a synthetic clip."""
 from __future__ import annotations
 
 import shutil
+import warnings
 
 import cv2
 import numpy as np
@@ -20,7 +21,7 @@ from poseidon.geometry.transforms import invert
 from poseidon.inputs.cad import load_registry
 from poseidon.reconstruct import dense
 from poseidon.reconstruct.mvs.base import SparseModel, SparseView
-from poseidon.reconstruct.mvs.cpu import CpuMvs, merge_depths, pair_depth
+from poseidon.reconstruct.mvs.cpu import CpuMvs, merge_depths, pair_depth, valid_median
 from poseidon.reconstruct.mvs.rectify import Rectified
 from poseidon.reconstruct.preprocess import preprocess_images
 from poseidon.reconstruct.segment_cloud import depth_points, load_views, surface_distance
@@ -132,18 +133,16 @@ def test_dense_skips_a_pair_it_cannot_rectify_and_takes_the_next_partner(texture
     model = SparseModel(views, xyz)
     greys = [plane_image(v, texture) for v in views]
     backend = CpuMvs({"pairs_per_view": 1})
-    depth = backend.view_depth(0, model, [1, 2], greys)
+    depth, n_pairs, skipped = backend.view_depth(0, model, [1, 2], greys)
     assert "pair 000000.png - 000001.png skipped: the views look along their baseline" in (
         capsys.readouterr().err
     )
-    assert backend.info["skipped_pairs"] == [
-        ["000000.png", "000001.png", "the views look along their baseline"]
-    ]
-    assert backend.info["pairs"] == 1
+    assert skipped == [["000000.png", "000001.png", "the views look along their baseline"]]
+    assert n_pairs == 1
     valid = depth > 0
     assert valid.mean() > 0.5, valid.mean()
     assert np.median(np.abs(depth[valid] - PLANE_Z)) < 0.01 * PLANE_Z
-    assert not backend.view_depth(0, model, [1], greys).any()  # nothing else: no depth
+    assert not backend.view_depth(0, model, [1], greys)[0].any()  # nothing else: no depth
 
 
 def test_pair_depths_merge_by_majority_around_their_median():
@@ -258,3 +257,21 @@ def test_dense_cloud_has_colours_and_normals_facing_the_cameras(truth, reconstru
     facing = np.sum(cloud.normals * (centre - cloud.points), axis=1) > 0
     assert facing.mean() > 0.9
     assert b"comment backend cpu" in (root / "dense.ply").read_bytes()[:300]
+
+
+def test_valid_median_is_numpys_nanmedian_bit_for_bit():
+    """Stacks of 1-5 depth maps with holes (every count of estimates per pixel, none
+    included): the sort-based median equals np.nanmedian exactly, in float32."""
+    rng = np.random.default_rng(4)
+    for n_maps in range(1, 6):
+        stack = rng.uniform(0.5, 9.0, (n_maps, 60, 70)).astype(np.float32)
+        stack[rng.random(stack.shape) < 0.45] = 0.0
+        valid = stack > 0
+        n = valid.sum(axis=0)
+        assert set(np.unique(n)) == set(range(n_maps + 1))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            want = np.nanmedian(np.where(valid, stack, np.nan), axis=0)
+        got = valid_median(stack, valid, n)
+        assert got.dtype == np.float32
+        np.testing.assert_array_equal(got, want)

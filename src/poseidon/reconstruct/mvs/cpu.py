@@ -21,8 +21,9 @@ help.
 
 from __future__ import annotations
 
+import os
 import sys
-import warnings
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import cv2
@@ -124,15 +125,28 @@ def pair_depth(
     q = cv2.perspectiveTransform(np.dstack([u, v]).reshape(-1, 1, 2), Ha).reshape(h, w, 2)
     # Rays of view a in the rectified frame: the rectified depth over the ray's z is view a's z.
     # Pixels whose ray points away from the rectified plane map to nothing.
+    # Only the rays' z is needed; written out, not as an einsum over (H, W, 3), which is slow.
     M = rect.rotation(rect.a) @ np.linalg.inv(rect.a.K)
-    rays = np.einsum("hwj,kj->hwk", np.dstack([u, v, np.ones_like(u)]), M)
-    q[rays[..., 2] <= 1e-6] = -1.0
+    ray_z = u * M[2, 0] + v * M[2, 1] + M[2, 2]
+    q[ray_z <= 1e-6] = -1.0
     sampled = cv2.remap(disp, q[..., 0], q[..., 1], cv2.INTER_NEAREST, borderValue=np.nan)
     sampled -= rect.cx["a"] - rect.cx["b"]
     with np.errstate(divide="ignore", invalid="ignore"):
-        depth = rect.f * rect.baseline / sampled / rays[..., 2]
+        depth = rect.f * rect.baseline / sampled / ray_z
     depth[~np.isfinite(depth) | ~(sampled > 0) | (depth < 0)] = 0.0
     return depth.astype(np.float32)
+
+
+def valid_median(stack: np.ndarray, valid: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """Per pixel, the median of the ``valid`` entries of a (P, H, W) stack (``n`` of them; NaN
+    where none), as ``np.nanmedian`` gives it: sorted once, the middle one or the mean of the
+    two middle ones. nanmedian is two orders of magnitude slower on a few maps, with a
+    warning per empty pixel."""
+    ordered = np.sort(np.where(valid, stack, np.inf), axis=0)
+    lo = np.take_along_axis(ordered, np.maximum(n - 1, 0)[None] // 2, axis=0)[0]
+    hi = np.take_along_axis(ordered, (n // 2)[None], axis=0)[0]
+    med = np.where(n % 2 == 1, lo, (lo + hi) / 2)
+    return np.where(n > 0, med, np.nan).astype(stack.dtype)
 
 
 def merge_depths(depths: list[np.ndarray], tol: float) -> np.ndarray:
@@ -141,9 +155,8 @@ def merge_depths(depths: list[np.ndarray], tol: float) -> np.ndarray:
     stack = np.stack(depths)
     valid = stack > 0
     n = valid.sum(axis=0)
-    with np.errstate(invalid="ignore"), warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN pixels: no estimate
-        med = np.nanmedian(np.where(valid, stack, np.nan), axis=0)
+    med = valid_median(stack, valid, n)
+    with np.errstate(invalid="ignore"):
         inlier = valid & (np.abs(stack - med) <= tol * med)
     k = inlier.sum(axis=0)
     mean = np.where(inlier, stack, 0.0).sum(axis=0) / np.maximum(k, 1)
@@ -286,17 +299,29 @@ class CpuMvs(DenseBackend):
         model = SparseModel(views, model.xyz)
         greys, colors = self._images(views, image_dir, scale)
         pairs = select_pairs(model, conf)
-        self.info = {"pairs": 0, "skipped_pairs": []}
-        depths = [self.view_depth(i, model, pairs[i], greys) for i in range(len(views))]
+        workers = max(1, conf["num_threads"] if conf["num_threads"] > 0 else os.cpu_count() or 1)
+        if workers > 1:
+            cv2.setNumThreads(1)  # one view per thread: OpenCV's SGBM barely uses a second one
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            done = list(
+                pool.map(lambda i: self.view_depth(i, model, pairs[i], greys), range(len(views)))
+            )
+        depths = [d for d, _, _ in done]
+        self.info = {
+            "pairs": sum(n for _, n, _ in done),
+            "skipped_pairs": [pair for _, _, skipped in done for pair in skipped],
+        }
         return fuse(views, depths, colors, neighbours(model, conf["consistency_views"]), conf)
 
     def view_depth(
         self, i: int, model: SparseModel, candidates: list[int], greys: list[np.ndarray]
-    ) -> np.ndarray:
+    ) -> tuple[np.ndarray, int, list]:
         """Depth map of view ``i`` merged from its first ``pairs_per_view`` partners among
-        ``candidates`` that rectify and match; a pair that does not is skipped, and logged."""
+        ``candidates`` that rectify and match, the pairs used, and the pairs skipped (logged).
+        Views are independent: :meth:`reconstruct` runs them on ``num_threads`` threads (OpenCV
+        and numpy release the GIL), which changes no depth."""
         conf, view = self.conf, model.views[i]
-        maps = []
+        maps, skipped = [], []
         for j in candidates:
             if len(maps) == conf["pairs_per_view"]:
                 break
@@ -307,10 +332,9 @@ class CpuMvs(DenseBackend):
             if d is None:
                 why = rect.why or "no disparity range the sparse points allow"
                 print(f"dense: pair {view.name} - {other.name} skipped: {why}", file=sys.stderr)
-                self.info.setdefault("skipped_pairs", []).append([view.name, other.name, why])
+                skipped.append([view.name, other.name, why])
                 continue
             maps.append(d)
-        self.info["pairs"] = self.info.get("pairs", 0) + len(maps)
         if not maps:
-            return np.zeros((view.height, view.width), np.float32)
-        return merge_depths(maps, conf["depth_tol"])
+            return np.zeros((view.height, view.width), np.float32), 0, skipped
+        return merge_depths(maps, conf["depth_tol"]), len(maps), skipped
