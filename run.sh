@@ -6,10 +6,17 @@
 #   bash run.sh test        the tests (as root: with a one-node SLURM cluster), snakemake --lint,
 #                           snakefmt and ruff
 #   bash run.sh CMD ...     any command inside the environment (e.g. snakemake -n)
+#   bash run.sh --gpu ...   the same in the GPU environment (.venv-gpu): environment.txt with
+#                           environment-gpu.txt's CUDA builds in place (pycolmap-cuda12)
 set -euo pipefail
 cd "$(dirname "$0")"
 
-VENV=${POSEIDON_VENV:-.venv}
+GPU=0
+if [ "${1:-}" = --gpu ]; then
+    GPU=1
+    shift
+fi
+if [ "$GPU" = 1 ]; then VENV=${POSEIDON_VENV:-.venv-gpu}; else VENV=${POSEIDON_VENV:-.venv}; fi
 APT_PACKAGES=(libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri libusb-1.0-0 libgomp1)
 # The tests also start a one-node SLURM cluster (tests/slurm_cluster.py) and open the HTML map
 # and the 3D scenes in headless Chromium with no network (tests/test_map_browser.py, test_scene.py;
@@ -32,14 +39,27 @@ ensure_system() {
     fi
 }
 
+# The requirements of the environment: environment.txt, or for --gpu the same with every package
+# that environment-gpu.txt replaces (pycolmap by pycolmap-cuda12: one module, two wheels that
+# must not both be installed) taken out and environment-gpu.txt added.
+requirements() {
+    if [ "$GPU" = 1 ]; then
+        grep -v -E '^pycolmap==' environment.txt
+        cat environment-gpu.txt
+    else
+        cat environment.txt
+    fi
+}
+
 ensure_venv() {
     local want have=""
-    want=$(cat environment.txt pyproject.toml | sha256sum | cut -d' ' -f1)
+    want=$( (requirements; cat pyproject.toml) | sha256sum | cut -d' ' -f1)
     [ -f "$VENV/.poseidon-installed" ] && have=$(cat "$VENV/.poseidon-installed")
     if [ "$want" != "$have" ]; then
         echo "run.sh: installing the Python environment in $VENV" >&2
         [ -x "$VENV/bin/python" ] || python3 -m venv "$VENV"
-        "$VENV/bin/pip" install -q -r environment.txt
+        requirements > "$VENV/requirements.txt"
+        "$VENV/bin/pip" install -q -r "$VENV/requirements.txt"
         "$VENV/bin/pip" install -q --no-deps -e .
         echo "$want" > "$VENV/.poseidon-installed"
     fi

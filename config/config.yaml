@@ -80,6 +80,9 @@ sfm:
   # pair, and the burial depth of the integration clip moved by up to 19 mm between runs;
   # false: faster sfm on many cores, runs that differ.
   deterministic: true
+  # Where SIFT extraction and matching run: auto (the GPU where pycolmap has CUDA, i.e.
+  # `bash run.sh --gpu`, and the machine has a CUDA device; else the CPU), cpu or cuda.
+  device: auto
 
 # --- undistort: the lens taken out of the frames, once, after sfm ---
 # Every later stage reads the undistorted frames and the pinhole K of cameras.json.

@@ -26,6 +26,7 @@ import numpy as np
 import pycolmap
 
 from poseidon.core.config import merge_conf
+from poseidon.core.gpu import cuda_unavailable
 from poseidon.core.io import write_json
 from poseidon.geometry.transforms import invert
 from poseidon.reconstruct.colmap_camera import camera_dict, known_camera, to_opencv
@@ -50,6 +51,7 @@ default_conf = {
     "num_threads": -1,
     "seed": 0,
     "deterministic": True,
+    "device": "auto",
 }
 
 
@@ -100,6 +102,18 @@ def create_database(
         )
 
 
+def sift_device(conf: dict) -> pycolmap.Device:
+    """Where SIFT extraction and matching run: ``sfm.device`` ``cuda`` or ``cpu``; ``auto`` the
+    GPU where pycolmap has CUDA and the driver reports a device. pycolmap's own ``auto`` takes
+    the GPU whenever the build has CUDA, and fails on a machine that has none."""
+    device = conf["device"]
+    if device not in ("auto", "cpu", "cuda"):
+        raise ValueError(f"sfm.device: expected auto, cpu or cuda, got {device!r}")
+    if device == "auto":
+        device = "cuda" if cuda_unavailable(pycolmap.has_cuda, "pycolmap") is None else "cpu"
+    return pycolmap.Device.cuda if device == "cuda" else pycolmap.Device.cpu
+
+
 def extract(database: Path, image_dir: Path, names: list[str], conf: dict, reader) -> None:
     """SIFT keypoints and descriptors of every image into the database."""
     opts = pycolmap.FeatureExtractionOptions()
@@ -113,7 +127,7 @@ def extract(database: Path, image_dir: Path, names: list[str], conf: dict, reade
         camera_mode=pycolmap.CameraMode.SINGLE,
         reader_options=reader,
         extraction_options=opts,
-        device=pycolmap.Device.auto,
+        device=sift_device(conf),
     )
 
 
@@ -145,14 +159,14 @@ def match(database: Path, mode: str, conf: dict) -> None:
         pairing = pycolmap.SequentialPairingOptions()
         pairing.overlap = conf["overlap"]
         pairing.quadratic_overlap = conf["quadratic_overlap"]
-        pycolmap.match_sequential(database, opts, pairing, verify, device=pycolmap.Device.auto)
+        pycolmap.match_sequential(database, opts, pairing, verify, device=sift_device(conf))
     else:
         pycolmap.match_exhaustive(
             database,
             opts,
             pycolmap.ExhaustivePairingOptions(),
             verify,
-            device=pycolmap.Device.auto,
+            device=sift_device(conf),
         )
 
 
@@ -357,4 +371,5 @@ def reconstruct(
     if conf["refine_principal_point"] and enough and known is None:
         refine_principal_point(rec, serial_threads(conf))
     rec.write(output_dir)
-    return cameras_report(rec, names)
+    device = "cuda" if sift_device(conf) == pycolmap.Device.cuda else "cpu"
+    return {**cameras_report(rec, names), "matching": mode, "device": device}

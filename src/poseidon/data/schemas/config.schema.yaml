@@ -54,6 +54,7 @@ properties:
       min_num_inliers: {type: integer, minimum: 5}
       seed: {type: integer, minimum: 0}
       deterministic: {type: boolean}
+      device: {enum: [auto, cpu, cuda]}
     additionalProperties: false
   undistort:
     description: The lens taken out of the frames after structure-from-motion.

@@ -1,4 +1,5 @@
-"""COLMAP's PatchMatch stereo and fusion through pycolmap (needs a CUDA build of pycolmap)."""
+"""COLMAP's PatchMatch stereo and fusion through pycolmap (needs a CUDA build of pycolmap and a
+CUDA device: ``bash run.sh --gpu`` installs ``pycolmap-cuda12``)."""
 
 from __future__ import annotations
 
@@ -6,6 +7,7 @@ from pathlib import Path
 
 import pycolmap
 
+from poseidon.core.gpu import cuda_unavailable
 from poseidon.core.ply import PointCloud, read_ply
 from poseidon.reconstruct.mvs.base import DenseBackend
 
@@ -30,9 +32,8 @@ class PatchMatch(DenseBackend):
 
     @classmethod
     def unavailable(cls) -> str | None:
-        if not pycolmap.has_cuda:
-            return "pycolmap was built without CUDA (PatchMatch stereo needs a GPU build)"
-        return None
+        why = cuda_unavailable(pycolmap.has_cuda, "pycolmap")
+        return None if why is None else f"{why} (PatchMatch stereo runs on a GPU only)"
 
     def reconstruct(self, sfm_dir: Path, image_dir: Path, work_dir: Path) -> PointCloud:
         conf = self.conf
