@@ -18,7 +18,6 @@ from typing import NamedTuple
 
 import numpy as np
 
-from poseidon.geometry.camera import project
 from poseidon.geometry.transforms import apply, invert, rotation_angle
 
 # BOP 2019/2020 settings (Hodan et al. 2020, section 2.4). Thresholds are written as
@@ -102,7 +101,8 @@ def mssd(
     c = np.einsum("ski,sk->si", A, d)
     x, y, z = pts.T
     features = np.column_stack([x * x, y * y, z * z, 2 * x * y, 2 * x * z, 2 * y * z, 2 * pts])
-    coef = np.column_stack([M[:, 0, 0], M[:, 1, 1], M[:, 2, 2], M[:, 0, 1], M[:, 0, 2], M[:, 1, 2], c])
+    upper = M[:, [0, 1, 2, 0, 0, 1], [0, 1, 2, 1, 2, 2]]
+    coef = np.column_stack([upper, c])
     offset = (d * d).sum(axis=1)
     best = np.inf
     for part in _sym_chunks(len(Rs), len(pts), len(Rs)):

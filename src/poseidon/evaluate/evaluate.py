@@ -45,7 +45,23 @@ class PoseScorer:
             self._reference = (key, ref)
         return self._reference[1]
 
+    def vsd(self, T_est: np.ndarray, T_gt: np.ndarray, T_floor2cam=None) -> list[float]:
+        """VSD of one estimate (one error per tau), against the frame's reference depths."""
+        return ev.vsd_from_poses(
+            self.renderer,
+            self.mesh,
+            T_est,
+            T_gt,
+            self.K,
+            self.width,
+            self.height,
+            self.diameter,
+            T_floor2cam,
+            reference=self.reference(np.asarray(T_gt, float), T_floor2cam),
+        )
+
     def errors(self, T_est: np.ndarray | None, T_gt: np.ndarray, T_floor2cam=None) -> dict:
+        """MSSD, MSPD and (with a renderer) VSD of one estimate; ``T_est`` None: missing."""
         if T_est is None:
             return {"mssd_m": float("inf"), "mspd_px": float("inf"), "vsd": NAN_VSD}
         R_e, t_e, R_g, t_g = T_est[:3, :3], T_est[:3, 3], T_gt[:3, :3], T_gt[:3, 3]
@@ -54,18 +70,7 @@ class PoseScorer:
             "mspd_px": ev.mspd(R_e, t_e, R_g, t_g, self.K, self.pts, self.syms),
         }
         if self.renderer is not None:
-            out["vsd"] = ev.vsd_from_poses(
-                self.renderer,
-                self.mesh,
-                T_est,
-                T_gt,
-                self.K,
-                self.width,
-                self.height,
-                self.diameter,
-                T_floor2cam,
-                reference=self.reference(np.asarray(T_gt, float), T_floor2cam),
-            )
+            out["vsd"] = self.vsd(T_est, T_gt, T_floor2cam)
         return out
 
     def summary(self, per_frame: list[dict]) -> dict:
@@ -96,28 +101,34 @@ def _gt_frames(gt: dict):
         yield stem, np.asarray(entry["T_obj2cam"]), None if T_floor is None else np.asarray(T_floor)
 
 
-def score_hypotheses(scorer: PoseScorer, gt: dict, hyps: dict) -> dict:
-    """Top-1 and best-of-H (lowest MSSD) recalls of the monocular hypotheses."""
-    top1, best = [], []
-    for stem, T_gt, T_floor in _gt_frames(gt):
-        frame = hyps.get("frames", {}).get(stem) or []
-        errs = [scorer.errors(make_T(h["R"], h["t"]), T_gt, T_floor) for h in frame]
-        if not errs:
-            errs = [scorer.errors(None, T_gt)]
-        top1.append(errs[0])
-        best.append(min(errs, key=lambda e: e["mssd_m"]))
-    return {"top1": scorer.summary(top1), "best_of_h": scorer.summary(best), "per_frame": top1}
+def frame_hypotheses(scorer: PoseScorer, T_gt, T_floor, frame: list[dict]) -> tuple[dict, dict]:
+    """Errors of a frame's top-1 and of its best (lowest MSSD) monocular hypothesis. MSPD and
+    VSD, the costly two, are computed for those two only."""
+    poses = [make_T(h["R"], h["t"]) for h in frame]
+    if not poses:
+        missing = scorer.errors(None, T_gt)
+        return missing, missing
+    R_g, t_g = T_gt[:3, :3], T_gt[:3, 3]
+    mssd = [ev.mssd(T[:3, :3], T[:3, 3], R_g, t_g, scorer.pts, scorer.syms) for T in poses]
+    k_best = int(np.argmin(mssd))
+    top = scorer.errors(poses[0], T_gt, T_floor)
+    return top, top if k_best == 0 else scorer.errors(poses[k_best], T_gt, T_floor)
 
 
-def score_final(scorer: PoseScorer, gt: dict, pose: dict) -> dict:
-    per = []
+def score_poses(scorer: PoseScorer, gt: dict, hyps: dict, pose: dict) -> tuple[dict, dict]:
+    """The monocular hypotheses (top-1 and best-of-H recalls) and the final poses, frame by
+    frame, so that each frame's reference depths are rendered once."""
+    top1, best, final = [], [], []
     frames = pose.get("frames", {}) if pose.get("status") == "ok" else {}
     for stem, T_gt, T_floor in _gt_frames(gt):
+        top, good = frame_hypotheses(scorer, T_gt, T_floor, hyps.get("frames", {}).get(stem) or [])
+        top1.append(top)
+        best.append(good)
         T = frames.get(stem, {}).get("T_obj2cam")
-        per.append(
-            {"stem": stem, **scorer.errors(None if T is None else np.asarray(T), T_gt, T_floor)}
-        )
-    return {**scorer.summary(per), "per_frame": per}
+        T = None if T is None else np.asarray(T)
+        final.append({"stem": stem, **scorer.errors(T, T_gt, T_floor)})
+    monocular = {"top1": scorer.summary(top1), "best_of_h": scorer.summary(best), "per_frame": top1}
+    return monocular, {**scorer.summary(final), "per_frame": final}
 
 
 default_conf = {"vsd": True}
@@ -145,13 +156,14 @@ def run(
     K = np.asarray(gt["K"], dtype=float)
     width, height = image_size(gt, cams)
     scorer = PoseScorer(cad, K, width, height, conf["vsd"])
+    monocular, multiview = score_poses(scorer, gt, hyps, pose)
     result = {
         "units": "m",
         "stage": "evaluate",
         "cad_model": cad.name,
         "status": burial.get("status", "ok"),
-        "monocular": score_hypotheses(scorer, gt, hyps),
-        "multiview": score_final(scorer, gt, pose),
+        "monocular": monocular,
+        "multiview": multiview,
     }
     gt_depth = gt.get("burial_depth_m")
     if gt_depth is not None and burial.get("status") == "ok":
