@@ -15,7 +15,6 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from poseidon.geometry.symmetry import closest_symmetries
-from poseidon.geometry.transforms import rotation_angle
 
 
 def markley_mean(rotations: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
@@ -24,6 +23,13 @@ def markley_mean(rotations: np.ndarray, weights: np.ndarray | None = None) -> np
     "Averaging Quaternions", J. Guidance, Control, and Dynamics 30(4), 2007), which is what
     scipy's ``Rotation.mean`` computes."""
     return Rotation.from_matrix(np.asarray(rotations, dtype=float)).mean(weights).as_matrix()
+
+
+def angles_to(R_ref: np.ndarray, rotations: np.ndarray) -> np.ndarray:
+    """Angle (rad) between ``R_ref`` and each rotation (N, 3, 3), as
+    :func:`~poseidon.geometry.transforms.rotation_angle`."""
+    c = (np.einsum("ij,nij->n", np.asarray(R_ref, dtype=float), rotations) - 1.0) / 2.0
+    return np.arccos(np.clip(c, -1.0, 1.0))
 
 
 def symmetries_to(rotations: np.ndarray, R_ref: np.ndarray, symmetries: Mapping) -> np.ndarray:
@@ -71,7 +77,7 @@ def ransac_rotation(
     best = None
     for R_ref in rotations:
         aligned = align_to(rotations, R_ref, symmetries)
-        err = np.array([rotation_angle(R_ref, R) for R in aligned])
+        err = angles_to(R_ref, aligned)
         inl = err < threshold
         score = (int(inl.sum()), -float(err[inl].sum()))
         if best is None or score > best[0]:
@@ -79,14 +85,14 @@ def ransac_rotation(
     R_mean = markley_mean(align_to(rotations[best[2]], best[1], symmetries))
     for _ in range(3):
         aligned = align_to(rotations, R_mean, symmetries)
-        err = np.array([rotation_angle(R_mean, R) for R in aligned])
+        err = angles_to(R_mean, aligned)
         inl = err < threshold
         if not inl.any():
             break
         R_mean = markley_mean(aligned[inl])
     S = symmetries_to(rotations, R_mean, symmetries)
     aligned = rotations @ S[:, :3, :3]
-    err = np.array([rotation_angle(R_mean, R) for R in aligned])
+    err = angles_to(R_mean, aligned)
     return RotationFit(R_mean, err < threshold, aligned, err, S)
 
 

@@ -139,42 +139,57 @@ def symmetry_transforms(
     return [C @ D for D in disc for C in cont]
 
 
-def _best_angle(M: np.ndarray, axis) -> float:
-    """Angle maximising ``trace(M @ R_axis(angle))`` (closed form)."""
+def _skew(a: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+
+
+def _best_angles(M: np.ndarray, axis) -> np.ndarray:
+    """Per ``M`` (N, 3, 3), the angle maximising ``trace(M @ R_axis(angle))`` (closed form):
+    ``trace(M R) = cos(angle) (tr M - a'Ma) + sin(angle) tr(M K) + a'Ma`` (Rodrigues)."""
     a = np.asarray(axis, dtype=float)
-    K = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
-    # trace(M R) = cos(angle) (tr M - a'Ma) + sin(angle) tr(M K) + a'Ma (Rodrigues).
-    along = float(a @ M @ a)
-    return math.atan2(float(np.trace(M @ K)), float(np.trace(M)) - along)
+    a = a / np.linalg.norm(a)
+    along = np.einsum("i,nij,j->n", a, M, a)
+    return np.arctan2(np.einsum("nij,ji->n", M, _skew(a)), np.trace(M, axis1=1, axis2=2) - along)
 
 
-def _candidates(syms: dict, M: np.ndarray) -> list[np.ndarray]:
-    """The symmetries that may bring a rotation R closest to R_ref, ``M = R_ref.T @ R``:
-    each discrete ``D`` and, per continuous axis, ``C(angle) @ D`` at its best angle."""
+def _axis_rotations(axis, angles: np.ndarray) -> np.ndarray:
+    """Rotations (N, 3, 3) by ``angles`` about ``axis`` (as :func:`axis_angle_matrix`)."""
+    a = np.asarray(axis, dtype=float)
+    return Rotation.from_rotvec(np.outer(angles, a / np.linalg.norm(a))).as_matrix()
+
+
+def _candidates(syms: dict, M: np.ndarray) -> np.ndarray:
+    """The symmetries (N, C, 4, 4) that may bring each rotation R closest to R_ref,
+    ``M = R_ref.T @ R`` (N, 3, 3): each discrete ``D`` and, per continuous axis,
+    ``C(angle) @ D`` at its best angle for that rotation."""
     discs = [np.eye(4)] + [np.reshape(s, (4, 4)).astype(float) for s in syms[DISCRETE_KEY]]
-    out = list(discs)
+    n = len(M)
+    out = [np.broadcast_to(D, (n, 4, 4)) for D in discs]
     for sym in syms[CONTINUOUS_KEY]:
         offset = np.asarray(sym["offset"], dtype=float)
         for D in discs:
             # trace(R_ref' R R_a D) = trace((D R_ref' R) R_a)
-            R_a = axis_angle_matrix(sym["axis"], _best_angle(D[:3, :3] @ M, sym["axis"]))
-            out.append(make_T(R_a, offset - R_a @ offset) @ D)
-    return out
+            R_a = _axis_rotations(sym["axis"], _best_angles(D[:3, :3] @ M, sym["axis"]))
+            C = np.zeros((n, 4, 4))
+            C[:, :3, :3] = R_a
+            C[:, :3, 3] = offset - R_a @ offset
+            C[:, 3, 3] = 1.0
+            out.append(C @ D)
+    return np.stack(out, axis=1)
 
 
 def closest_symmetries(rotations: np.ndarray, R_ref: np.ndarray, entry: Mapping) -> np.ndarray:
-    """:func:`closest_symmetry` of each rotation (N, 3, 3) to ``R_ref``: (N, 4, 4)."""
+    """:func:`closest_symmetry` of each rotation (N, 3, 3) to ``R_ref``: (N, 4, 4), all at
+    once (the rotation averaging's RANSAC asks this of every rotation against every other)."""
     R_ref = np.asarray(R_ref, dtype=float)
     rotations = np.asarray(rotations, dtype=float)
     if rotations.ndim != 3 or rotations.shape[1:] != (3, 3) or R_ref.shape != (3, 3):
         raise ValueError(f"expected 3x3 rotations, got {rotations.shape} and {R_ref.shape}")
     syms = load_symmetries(entry)
-    out = np.empty((len(rotations), 4, 4))
-    for k, R in enumerate(rotations):
-        M = R_ref.T @ R
-        cands = _candidates(syms, M)
-        out[k] = cands[int(np.argmax([np.trace(M @ S[:3, :3]) for S in cands]))]
-    return out
+    M = R_ref.T @ rotations
+    cands = _candidates(syms, M)
+    score = np.einsum("nij,ncji->nc", M, cands[:, :, :3, :3])
+    return cands[np.arange(len(M)), np.argmax(score, axis=1)]
 
 
 def closest_symmetry(R: np.ndarray, R_ref: np.ndarray, entry: Mapping) -> np.ndarray:
