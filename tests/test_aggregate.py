@@ -7,8 +7,13 @@ import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from poseidon.aggregate.icp import refine_poses, trimmed_icp
-from poseidon.aggregate.rotation_avg import average_poses, markley_mean, ransac_rotation
+from poseidon.aggregate.icp import group_starts, refine_poses, trimmed_icp
+from poseidon.aggregate.rotation_avg import (
+    align_poses,
+    average_poses,
+    markley_mean,
+    ransac_rotation,
+)
 from poseidon.aggregate.scale import closed_form_scale, ransac_scale
 from poseidon.geometry.symmetry import closest_symmetric_rotation, closest_symmetry
 from poseidon.geometry.transforms import apply, make_T, rotation_angle
@@ -254,6 +259,54 @@ def test_icp_keeps_the_basin_that_explains_the_cloud():
     # the largest rotation cluster of all ICP results (what was averaged before) is wrong
     T_all, _, _ = average_poses(r.poses, BARREL_SYMS, 0.2)
     assert abs(depth(T_all) - 0.49) > 0.25
+
+
+def test_grouped_starts_share_an_icp_and_keep_the_right_basin():
+    """The half-buried upright drum again, from 60 starts: 48 tilted ones (62-72 deg, the
+    lying basin) and 12 upright ones (20-30 deg), 3 cm apart. Starts within 5 cm and 5 deg
+    share their leader's ICP: far fewer ICP runs, the same basin kept, the same depth and
+    pose within 3 mm of running ICP from every start."""
+    mesh, samples, normals = drum()
+    rng = np.random.default_rng(1)
+    T_true = make_T(np.eye(3), [0, 0, 0.045])  # 0.49 m buried
+    view = np.array([1.0, 0.3, 0.8]) / np.linalg.norm([1.0, 0.3, 0.8])
+    cloud = seen_cloud(mesh, T_true, lambda P, N, _: (P[:, 2] > 0) & (N @ view > 0.05), rng)
+    cloud = cloud[rng.choice(len(cloud), 5000, replace=False)]
+    starts = []
+    for k in range(60):
+        ax = np.array([1.0, 0, 0]) + rng.normal(scale=0.05, size=3)
+        ax[2] = 0
+        tilt = rng.uniform(62, 72) if k % 5 else rng.uniform(20, 30)
+        R = Rotation.from_rotvec(np.radians(tilt) * ax / np.linalg.norm(ax)).as_matrix()
+        starts.append(make_T(R, T_true[:3, 3] + rng.normal(scale=0.03, size=3)))
+    starts = np.array(starts)
+    conf = {**ICP_CONF, "icp_group_m": 0.05, "icp_group_deg": 5.0}
+    every = refine_poses(starts, samples, normals, cloud, BARREL_AXIS, ICP_CONF)
+    grouped = refine_poses(starts, samples, normals, cloud, BARREL_AXIS, conf, aligned=starts)
+    assert every.runs == 60 and grouped.runs <= 30
+    np.testing.assert_array_equal(grouped.kept, every.kept)
+    assert every.kept.sum() >= 6
+    verts = np.asarray(mesh.vertices)
+    depth = lambda T: -float(apply(T, verts)[:, 2].min())  # noqa: E731
+    T_every, _, _ = average_poses(every.poses[every.kept], BARREL_SYMS, 0.2)
+    T_grouped, _, _ = average_poses(grouped.poses[grouped.kept], BARREL_SYMS, 0.2)
+    assert depth(T_every) == pytest.approx(0.49, abs=0.01)
+    assert abs(depth(T_grouped) - depth(T_every)) < 0.003
+    T_grouped = align_poses(T_grouped[None], T_every[:3, :3], BARREL_SYMS)[0]
+    assert np.abs(apply(T_grouped, verts) - apply(T_every, verts)).max() < 0.003
+
+
+def test_group_starts_joins_only_within_both_tolerances():
+    base = make_T(np.eye(3), [0.0, 0.0, 0.0])
+    turned = make_T(Rotation.from_euler("z", 4, degrees=True).as_matrix(), [0.0, 0.0, 0.0])
+    far_turn = make_T(Rotation.from_euler("z", 6, degrees=True).as_matrix(), [0.0, 0.0, 0.0])
+    moved = make_T(np.eye(3), [0.0, 0.049, 0.0])
+    far = make_T(np.eye(3), [0.0, 0.051, 0.0])
+    leaders, group = group_starts(
+        np.array([base, turned, far_turn, moved, far]), 0.05, np.radians(5)
+    )
+    np.testing.assert_array_equal(leaders, [0, 2, 4])
+    np.testing.assert_array_equal(group, [0, 0, 1, 0, 2])
 
 
 def test_icp_motion_along_the_axis_needs_end_faces():

@@ -115,6 +115,33 @@ def lock_axial(
     return T, shift
 
 
+def group_starts(
+    aligned: np.ndarray, tol_m: float, tol_rad: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Leader clustering of starting poses (N, 4, 4), already aligned to one symmetry
+    representative: each pose joins the first leader within ``tol_m`` (translation) and
+    ``tol_rad`` (rotation angle) of it, else leads a group. Returns the leaders' indices and
+    each pose's group. ICP's basins are much wider than that (starts 2-8 cm apart converge
+    within 1-3 mm), so a group's members would all settle where their leader does."""
+    aligned = np.asarray(aligned, dtype=float)
+    leaders: list[int] = []
+    group = np.zeros(len(aligned), np.int64)
+    cos_tol = np.cos(tol_rad)
+    for i, T in enumerate(aligned):
+        if leaders:
+            L = aligned[leaders]
+            near = np.linalg.norm(L[:, :3, 3] - T[:3, 3], axis=1) <= tol_m
+            # cos of the angle between two rotations: (trace(R_a^T R_b) - 1) / 2
+            cos = (np.einsum("nij,ij->n", L[:, :3, :3], T[:3, :3]) - 1.0) / 2.0
+            hits = np.flatnonzero(near & (cos >= cos_tol))
+            if len(hits):
+                group[i] = hits[0]
+                continue
+        group[i] = len(leaders)
+        leaders.append(i)
+    return np.asarray(leaders, np.int64), group
+
+
 @dataclass
 class Refined:
     """ICP results of many starting poses: poses (N, 4, 4), each one's :func:`fit_cost`,
@@ -125,6 +152,7 @@ class Refined:
     axial_undone: np.ndarray
     kept: np.ndarray
     rmse: np.ndarray
+    runs: int = 0
 
 
 def refine_poses(
@@ -134,6 +162,7 @@ def refine_poses(
     cloud_world: np.ndarray,
     axes: list[dict],
     conf: dict,
+    aligned: np.ndarray | None = None,
 ) -> Refined:
     """:func:`trimmed_icp` from every pose, axial motion checked, results compared.
 
@@ -142,9 +171,17 @@ def refine_poses(
     result's motion along it is undone (:func:`lock_axial`). Results whose
     :func:`fit_cost` (cap ``icp_cost_tau_m``) is within ``1 + icp_cost_margin`` of the best
     are kept: those in the basin that explains the cloud, whichever basin most starts fell in.
+    With ``aligned`` (the poses turned by symmetry towards one rotation) and ``icp_group_m``,
+    ``icp_group_deg`` in ``conf``, starts that close share the ICP of their group's leader
+    (:func:`group_starts`) and take its result.
     """
+    poses = np.asarray(poses, dtype=float)
+    leaders, group = np.arange(len(poses)), np.arange(len(poses))
+    tol_m, tol_deg = conf.get("icp_group_m", 0.0), conf.get("icp_group_deg", 0.0)
+    if aligned is not None and tol_m > 0 and tol_deg > 0:
+        leaders, group = group_starts(aligned, tol_m, np.deg2rad(tol_deg))
     out, costs, undone, rmse = [], [], [], []
-    for T in np.asarray(poses, dtype=float):
+    for T in poses[leaders]:
         r = trimmed_icp(T, cad_samples, cloud_world, conf["icp_t_std"], conf["icp_rounds"])
         T_r, shift = r.T_obj2world, 0.0
         for sym in axes:
@@ -158,6 +195,13 @@ def refine_poses(
         undone.append(shift)
         rmse.append(r.rmse)
         costs.append(fit_cost(T_r, cad_samples, cloud_world, conf["icp_cost_tau_m"]))
-    costs = np.asarray(costs)
+    costs = np.asarray(costs)[group]
     kept = costs <= (1.0 + conf["icp_cost_margin"]) * costs.min()
-    return Refined(np.asarray(out), costs, np.asarray(undone), kept, np.asarray(rmse))
+    return Refined(
+        np.asarray(out)[group],
+        costs,
+        np.asarray(undone)[group],
+        kept,
+        np.asarray(rmse)[group],
+        len(leaders),
+    )

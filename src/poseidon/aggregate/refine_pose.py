@@ -33,6 +33,8 @@ default_conf = {
     "icp_cost_margin": 0.5,
     "icp_axial_min_points": 30,
     "icp_axial_tol_m": 0.02,
+    "icp_group_m": 0.0,
+    "icp_group_deg": 0.0,
     "rotation_threshold_rad": 0.2,
     "seed": 0,
 }
@@ -51,9 +53,13 @@ def _finite_median(values: np.ndarray) -> float | None:
     return float(np.median(v)) if len(v) else None
 
 
-def _icp(poses: np.ndarray, cad: CadModel, scaled_dir: Path, conf: dict, result: dict):
+def _icp(
+    poses: np.ndarray, R_ref: np.ndarray, cad: CadModel, scaled_dir: Path, conf: dict, result: dict
+):
     """ICP of ``poses`` against the scaled object cloud; None (the reason in ``result``)
-    where the cloud is too small."""
+    where the cloud is too small. With ``icp_group_m`` and ``icp_group_deg`` set, starts
+    within those of each other (aligned by symmetry to ``R_ref``) share one ICP, whose result
+    each of them takes (:func:`poseidon.aggregate.icp.group_starts`)."""
     cloud = read_points(Path(scaled_dir) / "cloud_object.ply")
     if len(cloud) < conf["min_cloud_points"]:
         result["icp_skipped"] = f"object cloud has {len(cloud)} points"
@@ -62,7 +68,10 @@ def _icp(poses: np.ndarray, cad: CadModel, scaled_dir: Path, conf: dict, result:
     mesh = cad.load_mesh()
     samples, faces = trimesh.sample.sample_surface(mesh, conf["icp_samples"], seed=conf["seed"])
     axes = cad.symmetries.get("symmetries_continuous", [])
-    return refine_poses(poses, samples, mesh.face_normals[faces], cloud, axes, conf)
+    aligned = align_poses(poses, R_ref, cad.symmetries)
+    refined = refine_poses(poses, samples, mesh.face_normals[faces], cloud, axes, conf, aligned)
+    result["icp_runs"] = refined.runs
+    return refined
 
 
 def run(
@@ -103,7 +112,7 @@ def run(
         mono = np.asarray(poses)
         T_mono, fit, _ = average_poses(mono, cad.symmetries, conf["rotation_threshold_rad"])
         used = np.ones(len(mono), bool)
-        refined = _icp(mono, cad, scaled_dir, conf, result) if conf["icp"] else None
+        refined = _icp(mono, T_mono[:3, :3], cad, scaled_dir, conf, result) if conf["icp"] else None
         T_obj2world, candidates = T_mono, mono
         if refined is not None:
             used = refined.kept
