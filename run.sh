@@ -17,6 +17,7 @@ if [ "${1:-}" = --gpu ]; then
     shift
 fi
 if [ "$GPU" = 1 ]; then VENV=${POSEIDON_VENV:-.venv-gpu}; else VENV=${POSEIDON_VENV:-.venv}; fi
+case "$VENV" in /*) ;; *) VENV="$PWD/$VENV" ;; esac
 APT_PACKAGES=(libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri libusb-1.0-0 libgomp1)
 # The tests also start a one-node SLURM cluster (tests/slurm_cluster.py) and open the HTML map
 # and the 3D scenes in headless Chromium with no network (tests/test_map_browser.py, test_scene.py;
@@ -71,7 +72,7 @@ else
     ensure_system
 fi
 ensure_venv
-export PATH="$PWD/$VENV/bin:$PATH"
+export PATH="$VENV/bin:$PATH"
 export PYOPENGL_PLATFORM=egl
 
 case "${1:-run}" in
