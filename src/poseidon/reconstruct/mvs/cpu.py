@@ -289,6 +289,13 @@ class CpuMvs(DenseBackend):
         return greys, colors
 
     def reconstruct(self, sfm_dir: Path, image_dir: Path, work_dir: Path) -> PointCloud:
+        threads = cv2.getNumThreads()  # process-wide: restored for whoever calls next
+        try:
+            return self._reconstruct(sfm_dir, image_dir)
+        finally:
+            cv2.setNumThreads(threads)
+
+    def _reconstruct(self, sfm_dir: Path, image_dir: Path) -> PointCloud:
         conf = self.conf
         if conf["num_threads"] > 0:
             cv2.setNumThreads(conf["num_threads"])
