@@ -21,7 +21,13 @@ from poseidon.geometry.transforms import invert
 from poseidon.inputs.cad import load_registry
 from poseidon.reconstruct import dense
 from poseidon.reconstruct.mvs.base import SparseModel, SparseView
-from poseidon.reconstruct.mvs.cpu import CpuMvs, merge_depths, pair_depth, valid_median
+from poseidon.reconstruct.mvs.cpu import (
+    CpuMvs,
+    depth_normals,
+    merge_depths,
+    pair_depth,
+    valid_median,
+)
 from poseidon.reconstruct.mvs.rectify import Rectified
 from poseidon.reconstruct.preprocess import preprocess_images
 from poseidon.reconstruct.segment_cloud import depth_points, load_views, surface_distance
@@ -143,6 +149,32 @@ def test_dense_skips_a_pair_it_cannot_rectify_and_takes_the_next_partner(texture
     assert valid.mean() > 0.5, valid.mean()
     assert np.median(np.abs(depth[valid] - PLANE_Z)) < 0.01 * PLANE_Z
     assert not backend.view_depth(0, model, [1], greys)[0].any()  # nothing else: no depth
+
+
+def test_depth_normals_of_a_tilted_floor_face_the_camera_across_holes():
+    """The floor z = 0.3 x (normal 17 degrees off vertical) seen from above: its whole depth
+    map gives the floor's normal at the sampled pixels; with a third of the map missing the
+    box smoothing averages uneven neighbourhoods, a few degrees off, still facing up."""
+    view = look(np.array([0.2, -1.5, 3.0]), [0.0, 0.0, 0.0])
+    v, u = np.mgrid[0 : view.height, 0 : view.width].astype(float)
+    rays = np.stack([(u - view.K[0, 2]) / view.K[0, 0], (v - view.K[1, 2]) / view.K[1, 1]], -1)
+    d_world = np.einsum("hwj,jk->hwk", np.dstack([rays, np.ones_like(u)]), view.R)
+    normal = np.array([-0.3, 0.0, 1.0]) / np.hypot(0.3, 1.0)
+    full = (-(view.center @ normal) / (d_world @ normal)).astype(np.float32)  # camera z
+    rng = np.random.default_rng(1)
+    ij = np.column_stack([rng.integers(10, 630, 2000), rng.integers(10, 470, 2000)])
+
+    def angles(depth):
+        keep = ij[depth[ij[:, 1], ij[:, 0]] > 0]
+        n = depth_normals(view, depth, keep)
+        np.testing.assert_allclose(np.linalg.norm(n, axis=1), 1.0, atol=1e-9)
+        return np.degrees(np.arccos(np.clip(n @ normal, -1.0, 1.0)))
+
+    assert angles(full).max() < 0.01
+    holed = full.copy()
+    holed[rng.random(full.shape) < 0.33] = 0.0
+    off = angles(holed)
+    assert np.median(off) < 4.0 and off.max() < 15.0, (np.median(off), off.max())
 
 
 def test_pair_depths_merge_by_majority_around_their_median():

@@ -174,23 +174,30 @@ def backproject(view: SparseView, depth: np.ndarray, ij: np.ndarray) -> np.ndarr
     return np.einsum("nj,jk->nk", cam - view.t, view.R)
 
 
-def depth_normals(view: SparseView, depth: np.ndarray, step: int = 2) -> np.ndarray:
-    """(H, W, 3) world normals from the box-smoothed depth map, facing the camera."""
+def depth_normals(view: SparseView, depth: np.ndarray, ij: np.ndarray, step: int = 2):
+    """(N, 3) world normals at pixels ``ij`` (column, row) from the box-smoothed depth map,
+    facing the camera: central differences ``step`` px away (wrapping at the borders).
+    Only the fused pixels are differenced, a few percent of the map."""
     valid = (depth > 0).astype(np.float32)
     k = (2 * step + 1,) * 2
     den = cv2.boxFilter(valid, -1, k, normalize=False)
     smooth = cv2.boxFilter(depth * valid, -1, k, normalize=False) / np.maximum(den, 1e-6)
     h, w = depth.shape
-    u, v = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
-    P = np.dstack([(u - view.K[0, 2]) / view.K[0, 0], (v - view.K[1, 2]) / view.K[1, 1]])
-    P = np.dstack([P * smooth[..., None], smooth])
-    du = np.roll(P, -step, axis=1) - np.roll(P, step, axis=1)
-    dv = np.roll(P, -step, axis=0) - np.roll(P, step, axis=0)
+    col, row = ij[:, 0], ij[:, 1]
+
+    def point(c, r):
+        u, v = c.astype(np.float32), r.astype(np.float32)
+        z = smooth[r, c]
+        x = (u - view.K[0, 2]) / view.K[0, 0] * z
+        y = (v - view.K[1, 2]) / view.K[1, 1] * z
+        return np.column_stack([x, y, z.astype(x.dtype)])
+
+    du = point((col + step) % w, row) - point((col - step) % w, row)
+    dv = point(col, (row + step) % h) - point(col, (row - step) % h)
     n = np.cross(du, dv)
-    n /= np.maximum(np.linalg.norm(n, axis=2, keepdims=True), 1e-12)
-    flip = np.sum(n * P, axis=2) > 0
-    n[flip] *= -1.0
-    return np.einsum("hwj,jk->hwk", n, view.R)
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+    n[np.sum(n * point(col, row), axis=1) > 0] *= -1.0
+    return np.einsum("nj,jk->nk", n, view.R)
 
 
 def fuse(
@@ -238,7 +245,7 @@ def fuse(
         ij = ij[keep]
         pts.append(total[keep] / (count[keep, None] + 1))
         cols.append(colors[i][ij[:, 1], ij[:, 0], ::-1])
-        nors.append(depth_normals(view, depths[i])[ij[:, 1], ij[:, 0]].astype(np.float32))
+        nors.append(depth_normals(view, depths[i], ij).astype(np.float32))
     if not pts:
         return PointCloud(
             np.zeros((0, 3)), np.zeros((0, 3), np.uint8), np.zeros((0, 3), np.float32)
