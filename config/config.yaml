@@ -312,9 +312,9 @@ refine_pose:
   # by symmetry towards the monocular average) share its ICP and take its result. ICP's basin
   # is far wider: on a 1280x720 barrel clip 187 starts 2-8 cm apart converged within 1-3 mm,
   # and 0.05 m / 5 deg ran 24 ICPs instead of 187 (refine_pose 32 s -> 6 s) for a pose 0.36 mm
-  # away. 0 (the default until the accuracy evaluation has been rerun with it): every start.
-  icp_group_m: 0.0
-  icp_group_deg: 0.0
+  # away. 0: every start runs its own ICP.
+  icp_group_m: 0.05
+  icp_group_deg: 5.0
   # RANSAC inlier threshold of the rotation averaging (rad).
   rotation_threshold_rad: 0.2
   # Random seed (CAD sampling, cloud thinning).

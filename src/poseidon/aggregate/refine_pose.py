@@ -33,8 +33,8 @@ default_conf = {
     "icp_cost_margin": 0.5,
     "icp_axial_min_points": 30,
     "icp_axial_tol_m": 0.02,
-    "icp_group_m": 0.0,
-    "icp_group_deg": 0.0,
+    "icp_group_m": 0.05,
+    "icp_group_deg": 5.0,
     "rotation_threshold_rad": 0.2,
     "seed": 0,
 }
