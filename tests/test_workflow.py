@@ -172,3 +172,27 @@ def test_cluster_profile_gives_every_job_its_resources(tmp_path):
         assert int(res["mem_mb"]) >= 500 and int(res["runtime"]) >= 5, (name, res)
     assert per_rule["sfm"]["runtime"] == "150" and per_rule["sfm"]["mem_mb"] == "4000"
     assert int(per_rule["burial"]["mem_mb"]) >= 2 * 953  # its measured peak, 953 MiB
+
+
+def job_threads(cores: int, *extra: str) -> dict[str, set[int]]:
+    """Threads of each rule's jobs on the sample dive (3 objects), dry, forced."""
+    cmd = [SNAKEMAKE, "-n", "--nolock", "--forceall", "--cores", str(cores), *extra]
+    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    out: dict[str, set[int]] = {}
+    for rule, body in re.findall(r"^rule (\w+):\n((?:    .*\n)*)", proc.stdout, re.M):
+        m = re.search(r"^    threads: (\d+)$", body, re.M)
+        out.setdefault(rule, set()).add(int(m.group(1)) if m else 1)
+    return out
+
+
+def test_local_cores_are_shared_among_objects(tmp_path):
+    # 3 objects on 2 cores: one thread per job, so two objects' sfm (one-threaded matching
+    # and mapping) run side by side; on 8 cores each object gets 2; a rule's own cap stays.
+    results = ["--config", f"results_dir={tmp_path / 'out'}"]
+    two, eight = job_threads(2, *results), job_threads(8, *results)
+    for rule in ("sfm", "undistort", "dense", "segment_cloud", "coarse_pose", "segment"):
+        assert two[rule] == {1}, (rule, two[rule])
+        assert eight[rule] == {2}, (rule, eight[rule])
+    assert job_threads(64, *results)["sfm"] == {4}
+    assert two["templates"] == {2}

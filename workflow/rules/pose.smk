@@ -42,7 +42,7 @@ rule coarse_pose:
         f"{RESULTS}/{{dive}}/{{object}}/benchmarks/coarse_pose.tsv"
     conda:
         "../envs/poseidon.yaml"
-    threads: 2
+    threads: object_threads(2)
     resources:
         mem_mb=mem_mb(4000),
         runtime=runtime(20, per_frame=0.2),

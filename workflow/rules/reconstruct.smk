@@ -14,7 +14,7 @@ rule sfm:
         f"{RESULTS}/{{dive}}/{{object}}/benchmarks/sfm.tsv"
     conda:
         "../envs/poseidon.yaml"
-    threads: 4
+    threads: object_threads(4)
     resources:
         mem_mb=mem_mb(4000),
         runtime=runtime(30, per_frame=0.4),
@@ -41,7 +41,7 @@ rule undistort:
         f"{RESULTS}/{{dive}}/{{object}}/benchmarks/undistort.tsv"
     conda:
         "../envs/poseidon.yaml"
-    threads: 2
+    threads: object_threads(2)
     resources:
         mem_mb=mem_mb(2000),
         runtime=runtime(10, per_frame=0.02),
@@ -65,7 +65,7 @@ rule dense:
         f"{RESULTS}/{{dive}}/{{object}}/benchmarks/dense.tsv"
     conda:
         "../envs/poseidon.yaml"
-    threads: 4
+    threads: object_threads(4)
     resources:
         mem_mb=mem_mb(6000),
         runtime=runtime(20, per_frame=0.2),
@@ -92,7 +92,7 @@ rule segment_cloud:
         f"{RESULTS}/{{dive}}/{{object}}/benchmarks/segment_cloud.tsv"
     conda:
         "../envs/poseidon.yaml"
-    threads: 2
+    threads: object_threads(2)
     resources:
         mem_mb=mem_mb(3000),
         runtime=runtime(15, per_frame=0.05),

@@ -19,3 +19,25 @@ def runtime(base, per_frame=0.0):
     return lambda wildcards, attempt: math.ceil(
         (base + per_frame * MAX_FRAMES) * attempt
     )
+
+
+N_OBJECTS = max(1, sum(len(dive.objects) for dive in DIVES.values()))
+
+
+def object_threads(most):
+    """Threads of a per-object job: ``most``, or the local cores shared among the run's
+    objects where they cannot give each ``most``. On 2 cores with 8 objects every job gets
+    one thread and two objects run side by side: sfm matches and maps on one thread
+    (sfm.deterministic), so a 2-thread sfm job would leave a core idle for most of its run.
+    Cluster jobs (a non-local executor) keep ``most``."""
+
+    def job_threads(wildcards):
+        if not workflow.local_exec:
+            return most
+        try:
+            cores = workflow.cores
+        except WorkflowError:
+            return most
+        return max(1, min(most, cores // N_OBJECTS))
+
+    return job_threads

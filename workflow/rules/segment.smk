@@ -16,7 +16,7 @@ rule segment:
         f"{RESULTS}/{{dive}}/{{object}}/benchmarks/segment.tsv"
     conda:
         "../envs/poseidon.yaml"
-    threads: 4
+    threads: object_threads(4)
     resources:
         mem_mb=mem_mb(6000),
         runtime=runtime(20, per_frame=0.1),
