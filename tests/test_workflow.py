@@ -195,4 +195,4 @@ def test_local_cores_are_shared_among_objects(tmp_path):
         assert two[rule] == {1}, (rule, two[rule])
         assert eight[rule] == {2}, (rule, eight[rule])
     assert job_threads(64, *results)["sfm"] == {4}
-    assert two["templates"] == {2}
+    assert two["templates"] == {1}

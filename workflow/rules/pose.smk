@@ -14,9 +14,12 @@ rule templates:
         f"{RESULTS}/templates/{{model}}/logs/templates-{{key}}.log",
     benchmark:
         f"{RESULTS}/templates/{{model}}/benchmarks/templates-{{key}}.tsv"
+    # Runs first (every object's coarse_pose waits for it), on one thread: the renders and
+    # features run on one (112 s alone at --cores 1, 119 s given 2 threads on the survey bench).
+    priority: 10
     conda:
         "../envs/poseidon.yaml"
-    threads: 2
+    threads: 1
     resources:
         mem_mb=mem_mb(8000),
         runtime=runtime(120),
