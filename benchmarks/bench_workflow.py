@@ -29,6 +29,7 @@ import time
 from pathlib import Path
 
 import yaml
+from eval_workflow import provenance
 
 from poseidon.core.io import read_json
 from poseidon.synth import generate_dive
@@ -176,7 +177,7 @@ def main() -> None:
     work = args.work.resolve()
     work.mkdir(parents=True, exist_ok=True)
     parts = set(args.parts.split(","))
-    out: dict = {"args": {k: str(v) for k, v in vars(args).items()}}
+    out: dict = {"run": provenance(args, "benchmarks/bench_workflow.py")}
     runs: dict[int, dict] = {}
     if "object" in parts:
         runs[args.frames] = one_object(work, args, args.frames)

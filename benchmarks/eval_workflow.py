@@ -330,13 +330,13 @@ def main() -> None:
     write_json(out, {"run": provenance(args), "rows": rows, **summary})
 
 
-def provenance(args) -> dict:
-    """How the figures were made: the command's arguments, the commit, the date."""
+def provenance(args, script: str = "benchmarks/eval_workflow.py") -> dict:
+    """How the figures were made: the script, its arguments, the commit, the date."""
     commit = subprocess.run(
         ["git", "describe", "--always", "--dirty"], cwd=REPO, capture_output=True, text=True
     ).stdout.strip()
     argv = {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()}
-    return {"script": "benchmarks/eval_workflow.py", "args": argv, "commit": commit,
+    return {"script": script, "args": argv, "commit": commit,
             "date": time.strftime("%Y-%m-%d")}  # fmt: skip
 
 
