@@ -307,3 +307,17 @@ def test_valid_median_is_numpys_nanmedian_bit_for_bit():
         got = valid_median(stack, valid, n)
         assert got.dtype == np.float32
         np.testing.assert_array_equal(got, want)
+
+
+def test_fused_cloud_is_the_same_on_one_and_two_threads(reconstruction):
+    """Depth maps and the fusion's neighbour checks run on threads; the points, their order
+    and their colours must not depend on how many."""
+    root, _ = reconstruction
+    und = root / "undistorted"
+    clouds = [
+        CpuMvs({"num_threads": n}).reconstruct(und / "sparse", und / "images", root)
+        for n in (1, 2)
+    ]
+    assert len(clouds[0].points) > 1000
+    np.testing.assert_array_equal(clouds[0].points, clouds[1].points)
+    np.testing.assert_array_equal(clouds[0].colors, clouds[1].colors)

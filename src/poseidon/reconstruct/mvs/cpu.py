@@ -200,52 +200,66 @@ def depth_normals(view: SparseView, depth: np.ndarray, ij: np.ndarray, step: int
     return np.einsum("nj,jk->nk", n, view.R)
 
 
+def reproject(X: np.ndarray, vj: SparseView, depth_j: np.ndarray, tol: float):
+    """Pixels ``px`` of world points ``X`` in view ``vj`` and where its depth map agrees with
+    their depth there (within ``tol``, relative): ``ok``."""
+    cam = np.einsum("nj,kj->nk", X, vj.R) + vj.t
+    z = cam[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        uv = cam[:, :2] / z[:, None] * np.diag(vj.K)[:2] + vj.K[:2, 2]
+    px = np.round(uv).astype(np.int64)
+    ok = (z > 0) & (px[:, 0] >= 0) & (px[:, 0] < vj.width)
+    ok &= (px[:, 1] >= 0) & (px[:, 1] < vj.height)
+    dj = np.zeros(len(X), np.float32)
+    dj[ok] = depth_j[px[ok, 1], px[ok, 0]]
+    ok &= (dj > 0) & (np.abs(dj - z) < tol * z)
+    return px, ok
+
+
 def fuse(
     views: list[SparseView],
     depths: list[np.ndarray],
     colors: list[np.ndarray],
     near: dict[int, list[int]],
     conf: dict,
+    workers: int = 1,
 ) -> PointCloud:
-    """Geometrically consistent points of all depth maps, each surface pixel once."""
+    """Geometrically consistent points of all depth maps, each surface pixel once. A view's
+    neighbours are checked on ``workers`` threads and summed in their order: the same cloud
+    on any number of threads."""
     used = [np.zeros(d.shape, bool) for d in depths]
     pts, cols, nors = [], [], []
     tol, step = conf["depth_tol"], conf["pixel_step"]
-    for i, view in enumerate(views):
-        seeds = np.zeros(depths[i].shape, bool)
-        seeds[::step, ::step] = True
-        rows, columns = np.nonzero(seeds & (depths[i] > 0) & ~used[i])
-        ij = np.column_stack([columns, rows])
-        if len(ij) == 0:
-            continue
-        X = backproject(view, depths[i], ij)
-        total = X.copy()
-        count = np.zeros(len(X), np.int32)
-        hits = []
-        for j in near[i]:
-            vj = views[j]
-            cam = np.einsum("nj,kj->nk", X, vj.R) + vj.t
-            z = cam[:, 2]
-            with np.errstate(divide="ignore", invalid="ignore"):
-                uv = cam[:, :2] / z[:, None] * np.diag(vj.K)[:2] + vj.K[:2, 2]
-            px = np.round(uv).astype(np.int64)
-            ok = (z > 0) & (px[:, 0] >= 0) & (px[:, 0] < vj.width)
-            ok &= (px[:, 1] >= 0) & (px[:, 1] < vj.height)
-            dj = np.zeros(len(X), np.float32)
-            dj[ok] = depths[j][px[ok, 1], px[ok, 0]]
-            ok &= (dj > 0) & (np.abs(dj - z) < tol * z)
-            if ok.any():
-                total[ok] += backproject(vj, depths[j], px[ok])
-                count[ok] += 1
-                hits.append((j, px, ok))
-        keep = count >= conf["min_consistent"]
-        for j, px, ok in hits:
-            sel = ok & keep
-            used[j][px[sel, 1], px[sel, 0]] = True
-        ij = ij[keep]
-        pts.append(total[keep] / (count[keep, None] + 1))
-        cols.append(colors[i][ij[:, 1], ij[:, 0], ::-1])
-        nors.append(depth_normals(view, depths[i], ij).astype(np.float32))
+    with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
+        for i, view in enumerate(views):
+            seeds = np.zeros(depths[i].shape, bool)
+            seeds[::step, ::step] = True
+            rows, columns = np.nonzero(seeds & (depths[i] > 0) & ~used[i])
+            ij = np.column_stack([columns, rows])
+            if len(ij) == 0:
+                continue
+            X = backproject(view, depths[i], ij)
+            total = X.copy()
+            count = np.zeros(len(X), np.int32)
+            hits = []
+
+            def check(j, X=X):
+                px, ok = reproject(X, views[j], depths[j], tol)
+                return j, px, ok, backproject(views[j], depths[j], px[ok]) if ok.any() else None
+
+            for j, px, ok, Xj in pool.map(check, near[i]):
+                if Xj is not None:
+                    total[ok] += Xj
+                    count[ok] += 1
+                    hits.append((j, px, ok))
+            keep = count >= conf["min_consistent"]
+            for j, px, ok in hits:
+                sel = ok & keep
+                used[j][px[sel, 1], px[sel, 0]] = True
+            ij = ij[keep]
+            pts.append(total[keep] / (count[keep, None] + 1))
+            cols.append(colors[i][ij[:, 1], ij[:, 0], ::-1])
+            nors.append(depth_normals(view, depths[i], ij).astype(np.float32))
     if not pts:
         return PointCloud(
             np.zeros((0, 3)), np.zeros((0, 3), np.uint8), np.zeros((0, 3), np.float32)
@@ -325,7 +339,8 @@ class CpuMvs(DenseBackend):
             "pairs": sum(n for _, n, _ in done),
             "skipped_pairs": [pair for _, _, skipped in done for pair in skipped],
         }
-        return fuse(views, depths, colors, neighbours(model, conf["consistency_views"]), conf)
+        near = neighbours(model, conf["consistency_views"])
+        return fuse(views, depths, colors, near, conf, workers)
 
     def view_depth(
         self, i: int, model: SparseModel, candidates: list[int], greys: list[np.ndarray]
