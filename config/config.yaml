@@ -98,14 +98,14 @@ dense:
   # CPU multi-view stereo: semi-global matching of rectified neighbour pairs, fused across views.
   cpu:
     # Frames larger than this (longest side, pixels) are matched downscaled.
-    max_image_size: 1280
+    max_image_size: 960
     # Stereo partners: median triangulation angle over the shared sparse points, target and range.
     pair_angle_deg: 10.0
     min_angle_deg: 2.0
     max_angle_deg: 20.0
     # Partners per view (each gives a depth map; a pixel keeps the mean of the estimates near
     # their median where those are at least half of them).
-    pairs_per_view: 4
+    pairs_per_view: 2
     # Matching window (pixels, odd). Large windows suit the weakly textured, shiny surfaces of
     # munitions and barrels; small ones keep thin parts.
     block_size: 9

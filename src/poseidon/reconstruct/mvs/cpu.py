@@ -272,11 +272,11 @@ class CpuMvs(DenseBackend):
 
     name = "cpu"
     default_conf = {
-        "max_image_size": 1280,
+        "max_image_size": 960,
         "pair_angle_deg": 10.0,
         "min_angle_deg": 2.0,
         "max_angle_deg": 20.0,
-        "pairs_per_view": 4,
+        "pairs_per_view": 2,
         "min_shared_points": 30,
         "block_size": 9,
         "uniqueness_ratio": 10,
