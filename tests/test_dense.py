@@ -315,8 +315,7 @@ def test_fused_cloud_is_the_same_on_one_and_two_threads(reconstruction):
     root, _ = reconstruction
     und = root / "undistorted"
     clouds = [
-        CpuMvs({"num_threads": n}).reconstruct(und / "sparse", und / "images", root)
-        for n in (1, 2)
+        CpuMvs({"num_threads": n}).reconstruct(und / "sparse", und / "images", root) for n in (1, 2)
     ]
     assert len(clouds[0].points) > 1000
     np.testing.assert_array_equal(clouds[0].points, clouds[1].points)
