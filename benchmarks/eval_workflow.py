@@ -13,7 +13,9 @@ offline backends of config/config.yaml), then scores every object:
   ``icp: false`` on the same upstream files);
 - trust (issue 14): the scale's error against the similarity of the true cameras, each
   object's predicted error and low_confidence flag, the recall of errors above 10 cm, the
-  share of flagged objects with errors below 5 cm and the mean error of the unflagged.
+  share of flagged objects with errors below 5 cm and the mean error of the unflagged;
+- the share of the scale: refine_pose, burial and evaluate rerun with the true scale in place
+  of the estimated one (``true_scale_`` figures), i.e. the error left once the scale is right.
 
     .venv/bin/python benchmarks/eval_workflow.py --difficulty normal --seeds 0-9 --work /tmp/ev
     .venv/bin/python benchmarks/eval_workflow.py --work /tmp/ev --score-only  # rescore
@@ -38,7 +40,9 @@ from eval_reconstruct import seeds as parse_seeds  # noqa: E402
 from eval_segment import score_object as score_masks  # noqa: E402
 
 from poseidon.aggregate import burial, refine_pose  # noqa: E402
+from poseidon.aggregate.scale import scaled_cameras  # noqa: E402
 from poseidon.core.io import read_json, write_json  # noqa: E402
+from poseidon.core.ply import read_ply, write_ply  # noqa: E402
 from poseidon.evaluate import evaluate  # noqa: E402
 from poseidon.geometry.align import align_cameras  # noqa: E402
 from poseidon.geometry.transforms import invert  # noqa: E402
@@ -94,22 +98,24 @@ def run_workflow(args, dives: list[Path]) -> float:
     return time.perf_counter() - t
 
 
-def without_icp(res: Path, dive_obj: Path, cad, conf: dict) -> dict:
-    """refine_pose, burial and evaluate again with ICP off, into ``res/no_icp``."""
-    out = res / "no_icp"
+def rerun_aggregation(
+    res: Path, out: Path, dive_obj: Path, cad, conf: dict, scale: Path, scaled: Path, icp: bool
+) -> dict:
+    """refine_pose, burial and evaluate again on the object's upstream files, into ``out``,
+    from ``scale`` (scale.json) and ``scaled`` (its scaled cameras and clouds)."""
     out.mkdir(exist_ok=True)
     refine_pose.run(
         hypotheses=res / "hypotheses.json",
-        scale=res / "scale.json",
-        scaled=res / "scaled",
+        scale=scale,
+        scaled=scaled,
         pose=out / "pose.json",
         cad=cad,
-        conf={**conf["refine_pose"], "icp": False},
+        conf={**conf["refine_pose"], "icp": icp},
     )
     burial.run(
         pose=out / "pose.json",
-        scale=res / "scale.json",
-        scaled=res / "scaled",
+        scale=scale,
+        scaled=scaled,
         cameras=res / "cameras.json",
         burial=out / "burial.json",
         cad=cad,
@@ -124,6 +130,38 @@ def without_icp(res: Path, dive_obj: Path, cad, conf: dict) -> dict:
         metrics=out / "metrics.json",
         cad=cad,
         conf={"vsd": False},
+    )
+
+
+def without_icp(res: Path, dive_obj: Path, cad, conf: dict) -> dict:
+    """refine_pose, burial and evaluate again with ICP off, into ``res/no_icp``."""
+    scale, scaled = res / "scale.json", res / "scaled"
+    return rerun_aggregation(res, res / "no_icp", dive_obj, cad, conf, scale, scaled, False)
+
+
+def with_true_scale(res: Path, dive_obj: Path, cad, conf: dict, scale_err: float) -> dict:
+    """refine_pose, burial and evaluate again with the true scale (s / (1 + scale_err)), into
+    ``res/true_scale``: how much of the object's error the scale makes."""
+    out = res / "true_scale"
+    (out / "scaled").mkdir(parents=True, exist_ok=True)
+    sc = read_json(res / "scale.json")
+    s_true = sc["s"] / (1.0 + scale_err)
+    write_json(out / "scale.json", {**sc, "s": s_true})
+    cams = scaled_cameras(read_json(res / "cameras.json"), s_true)
+    write_json(out / "scaled" / "cameras.json", {**cams, "status": "ok"})
+    for name in ("cloud_object", "cloud_floor"):
+        pc = read_ply(res / f"{name}.ply")
+        pc.points = pc.points * np.float32(s_true)
+        write_ply(out / "scaled" / f"{name}.ply", pc, [f"scaled by the true {s_true:.9g}"])
+    return rerun_aggregation(
+        res,
+        out,
+        dive_obj,
+        cad,
+        conf,
+        out / "scale.json",
+        out / "scaled",
+        conf["refine_pose"]["icp"],
     )
 
 
@@ -182,6 +220,9 @@ def score_object(args, dive: Path, spec, registry, conf) -> dict:
             cad = cad_for({"cad_model": spec.model, "cad_path": ""})
             row.update(burial_figures(without_icp(res, dive_obj, cad, conf), "noicp_"))
             row.update(trust_figures(read_json(res / "no_icp" / "burial.json"), "noicp_"))
+            if row.get("scale_err") is not None:
+                true_scale = with_true_scale(res, dive_obj, cad, conf, row["scale_err"])
+                row.update(burial_figures(true_scale, "true_scale_"))
     return row
 
 
@@ -260,6 +301,16 @@ def report(rows: list[dict]) -> dict:
             and r.get("noicp_depth_err_m") is not None
             and r["depth_err_m"] > r["noicp_depth_err_m"] + 0.02
         ),
+        "true_scale_mean_depth_err_m": mean(ok, "true_scale_depth_err_m"),
+        "true_scale_max_depth_err_m": max(
+            (
+                r["true_scale_depth_err_m"]
+                for r in ok
+                if r.get("true_scale_depth_err_m") is not None
+            ),
+            default=None,
+        ),
+        "true_scale_mean_ar_mssd_final": mean(ok, "true_scale_ar_mssd"),
         "median_abs_scale_err": median_abs(rows, "scale_err", 50),
         "p90_abs_scale_err": median_abs(rows, "scale_err", 90),
         **trust_report(ok),
@@ -278,7 +329,7 @@ COLUMNS = [
     "dense_ratio", "dense_med", "coverage", "precision", "recall", "precision_cam", "refine_deg",
     "dice", "depth_err_m",
     "noicp_depth_err_m", "ratio_err", "ar_mssd", "noicp_ar_mssd", "mono_ar_mssd", "scale_err",
-    "predicted_err_m", "low_confidence",
+    "predicted_err_m", "low_confidence", "true_scale_depth_err_m", "true_scale_ar_mssd",
 ]  # fmt: skip
 
 
