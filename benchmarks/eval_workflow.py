@@ -40,9 +40,8 @@ from eval_reconstruct import seeds as parse_seeds  # noqa: E402
 from eval_segment import score_object as score_masks  # noqa: E402
 
 from poseidon.aggregate import burial, refine_pose  # noqa: E402
-from poseidon.aggregate.scale import scaled_cameras  # noqa: E402
+from poseidon.aggregate.scale import scale_cloud, scaled_cameras  # noqa: E402
 from poseidon.core.io import read_json, write_json  # noqa: E402
-from poseidon.core.ply import read_ply, write_ply  # noqa: E402
 from poseidon.evaluate import evaluate  # noqa: E402
 from poseidon.geometry.align import align_cameras  # noqa: E402
 from poseidon.geometry.transforms import invert  # noqa: E402
@@ -150,9 +149,7 @@ def with_true_scale(res: Path, dive_obj: Path, cad, conf: dict, scale_err: float
     cams = scaled_cameras(read_json(res / "cameras.json"), s_true)
     write_json(out / "scaled" / "cameras.json", {**cams, "status": "ok"})
     for name in ("cloud_object", "cloud_floor"):
-        pc = read_ply(res / f"{name}.ply")
-        pc.points = pc.points * np.float32(s_true)
-        write_ply(out / "scaled" / f"{name}.ply", pc, [f"scaled by the true {s_true:.9g}"])
+        scale_cloud(res / f"{name}.ply", out / "scaled" / f"{name}.ply", s_true)
     return rerun_aggregation(
         res,
         out,

@@ -142,7 +142,8 @@ def ransac_scale(
     return ScaleFit(float(s), inl, centre, res)
 
 
-def _scale_cloud(src: Path, dst: Path, s: float) -> None:
+def scale_cloud(src: Path, dst: Path, s: float) -> None:
+    """The cloud ``src`` with its points multiplied by ``s`` (to meters), written to ``dst``."""
     pc = read_ply(src)
     pc.points = pc.points * np.float32(s)
     write_ply(dst, pc, [f"scaled by {s:.9g} to meters"])
@@ -234,7 +235,7 @@ def run(
     scaled["status"] = status
     write_json(out_dir / "cameras.json", scaled)
     for name, src in clouds.items():
-        _scale_cloud(Path(src), out_dir / f"{name}.ply", factor)
+        scale_cloud(Path(src), out_dir / f"{name}.ply", factor)
     write_json(out_json, result)
     print(f"status {status}, s = {result['s']}", file=sys.stderr)
     return result
