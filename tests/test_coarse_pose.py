@@ -172,6 +172,46 @@ def test_main_writes_hypotheses_and_lists_what_is_missing(barrel, tset, tmp_path
     assert out["status"] == "sfm: no model" and out["frames"] == {}
 
 
+def _object_folder(barrel, tset, root, template_ids):
+    """images/, masks/, masks.json and cameras.json of renders of ``template_ids``' views."""
+    (root / "images").mkdir(parents=True)
+    (root / "masks").mkdir()
+    cams = {"units": "unscaled", "frames": {}}
+    for k, tid in enumerate(template_ids):
+        stem = f"{k + 1:06d}"
+        image, mask = render_query(barrel, query_pose(tset, tid, 0.1, 0.05))
+        cv2.imwrite(str(root / "images" / f"{stem}.png"), cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
+        cv2.imwrite(str(root / "masks" / f"{stem}.png"), mask.astype(np.uint8) * 255)
+        cams["frames"][stem] = {
+            "K": K.tolist(),
+            "T_cam2world": np.eye(4).tolist(),
+            "width": W,
+            "height": H,
+        }
+    (root / "cameras.json").write_text(json.dumps(cams))
+    (root / "masks.json").write_text(json.dumps({"frames": {}, "missing": []}))
+    return root
+
+
+def test_a_helper_process_gives_the_same_hypotheses_and_a_failed_one_loses_none(
+    barrel, tset, tmp_path, monkeypatch
+):
+    monkeypatch.setattr(cp, "MIN_SPLIT_FRAMES", 2)
+    obj = _object_folder(barrel, tset, tmp_path / "obj", (10, 47, 80, 33))
+    files = {"images": obj / "images", "masks": obj / "masks.json", "cameras": obj / "cameras.json"}
+    one = cp.estimate_object({}, files["images"], files["masks"], files["cameras"], tset)
+    cp.run(**files, templates=tset.root, hypotheses=tmp_path / "two.json", threads=2)
+    two = json.loads((tmp_path / "two.json").read_text())
+    assert list(two["frames"]) == ["000001", "000002", "000003", "000004"]
+    assert two["frames"] == json.loads(json.dumps(one["frames"]))
+    # A helper that cannot start (no templates there): its frames are done by the parent.
+    broken = cp.FrameHelper(**files, templates=tmp_path / "nowhere", conf={})
+    out = cp.estimate_object(
+        {}, files["images"], files["masks"], files["cameras"], tset, helper=broken
+    )
+    assert out["frames"] == one["frames"]
+
+
 def test_outline_facing_the_floor_is_left_out():
     mask = np.zeros((120, 120), bool)
     mask[30:90, 20:100] = True

@@ -64,7 +64,8 @@ def test_inpainting_removes_the_hud():
     assert before > 60 and after < 0.35 * before
 
 
-def test_preprocess_crops_and_uses_the_dive_mask(tmp_path):
+@pytest.mark.parametrize("threads", [1, 2])
+def test_preprocess_crops_and_uses_the_dive_mask(tmp_path, threads):
     frames, clean, hud = moving_clip(n=4)
     raw = tmp_path / "raw"
     raw.mkdir()
@@ -73,15 +74,17 @@ def test_preprocess_crops_and_uses_the_dive_mask(tmp_path):
     mask_path = tmp_path / "overlay.png"
     cv2.imwrite(str(mask_path), hud.astype(np.uint8) * 255)
     crop = [0, 0, 200, 170]
-    report, mask = preprocess_images(raw, tmp_path / "out", mask_path, crop)
-    out = cv2.imread(str(tmp_path / "out" / "000000.png"))
-    assert out.shape == (170, 200, 3) and mask.shape == (170, 200)
-    assert report["overlay"]["source"] == str(mask_path)
+    report, mask = preprocess_images(raw, tmp_path / "out", mask_path, crop, threads=threads)
+    assert mask.shape == (170, 200) and report["overlay"]["source"] == str(mask_path)
     cropped_hud = apply_crop(hud, crop)
-    ref = apply_crop(clean[0], crop).astype(float)
-    before = np.abs(apply_crop(frames[0], crop) - ref)[cropped_hud].mean()
-    after = np.abs(out - ref)[cropped_hud].mean()
-    assert after < 0.4 * before
+    # Every frame is written under its own name (the scene pans: another frame's is far off).
+    for k in range(4):
+        out = cv2.imread(str(tmp_path / "out" / f"{k:06d}.png"))
+        assert out.shape == (170, 200, 3)
+        ref = apply_crop(clean[k], crop).astype(float)
+        before = np.abs(apply_crop(frames[k], crop) - ref)[cropped_hud].mean()
+        assert np.abs(out - ref)[cropped_hud].mean() < 0.4 * before
+        assert np.abs(out - ref)[~cropped_hud].mean() < 3.0
 
 
 def test_overlay_mask_of_the_wrong_size_is_refused(tmp_path):

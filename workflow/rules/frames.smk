@@ -38,7 +38,7 @@ rule preprocess:
         f"{RESULTS}/{{dive}}/{{object}}/benchmarks/preprocess.tsv"
     conda:
         "../envs/poseidon.yaml"
-    threads: 1
+    threads: object_threads(2)
     resources:
         mem_mb=mem_mb(1000),
         runtime=runtime(10, per_frame=0.02),

@@ -4,10 +4,14 @@ buried volume fraction and tilt. The evaluate stage scores these same measures."
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-import trimesh
 
 from poseidon.geometry.transforms import apply, invert
+
+if TYPE_CHECKING:
+    import trimesh
 
 
 def _posed_z(vertices_obj: np.ndarray, T_obj2floor: np.ndarray) -> np.ndarray:
@@ -47,6 +51,8 @@ def buried_volume_fraction(mesh: trimesh.Trimesh, T_obj2floor: np.ndarray) -> fl
         return 1.0
     if zmin >= 0:
         return 0.0
+    import trimesh  # here: the scale stage imports this module, and trimesh takes 0.5 s
+
     below = trimesh.intersections.slice_mesh_plane(posed, [0, 0, -1.0], [0, 0, 0], cap=True)
     return float(np.clip(below.volume / posed.volume, 0.0, 1.0))
 

@@ -16,7 +16,11 @@ at the object's estimated range.
 
 from __future__ import annotations
 
+import json
+import shutil
+import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Mapping
 from pathlib import Path
@@ -177,44 +181,42 @@ def _json_hyp(h: dict) -> dict:
     }
 
 
-def estimate_object(
-    conf: Mapping | None,
-    images_dir: str | Path,
-    masks_json: str | Path,
-    cameras: str | Path,
-    tset: TemplateSet,
-    extractor: FeatureExtractor | None = None,
-) -> dict:
-    """hypotheses.json's content for one object: every frame with a mask and a camera.
-
-    Masks are the ``masks/`` folder beside ``masks_json``. Frames the segmenter or SfM left
-    out, or whose mask is too small, are listed under ``missing`` with the reason in ``why``;
-    a failed upstream stage (a ``status`` other than ok) is passed on with no frames.
-    """
-    conf = make_conf(conf)
-    masks_doc, cams = read_json(masks_json), read_json(cameras)
-    status = upstream_status(cams, masks_doc)
-    extractor = extractor or make_extractor(tset.conf)
-    refiner = make_refiner(tset, conf) if status == "ok" else None
+def frame_list(conf: dict, images_dir, masks_json, cams: dict) -> tuple[list[Path], dict]:
+    """Frames to estimate (paths, sorted) and those left out ({stem: why}): no mask, no
+    camera, or a mask smaller than ``min_mask_px``."""
     masks_dir = Path(masks_json).parent / "masks"
-    no_mask = set(masks_doc.get("missing", []))
-    frames, missing, why = {}, [], {}
-    t0 = time.perf_counter()
-    for path in sorted(Path(images_dir).glob("*.png")) if status == "ok" else []:
+    no_mask = set(read_json(masks_json).get("missing", []))
+    todo, why = [], {}
+    for path in sorted(Path(images_dir).glob("*.png")):
         stem = path.stem
-        reason = None
         if stem in no_mask or not (masks_dir / f"{stem}.png").is_file():
-            reason = "no mask"
+            why[stem] = "no mask"
         elif stem not in cams["frames"]:
-            reason = "no camera (not registered by SfM)"
+            why[stem] = "no camera (not registered by SfM)"
+        elif (cv2.imread(str(masks_dir / f"{stem}.png"), 0) > 0).sum() < conf["min_mask_px"]:
+            why[stem] = f"mask smaller than {conf['min_mask_px']} px"
         else:
-            mask = cv2.imread(str(masks_dir / f"{stem}.png"), cv2.IMREAD_GRAYSCALE) > 0
-            if mask.sum() < conf["min_mask_px"]:
-                reason = f"mask smaller than {conf['min_mask_px']} px"
-        if reason:
-            missing.append(stem)
-            why[stem] = reason
-            continue
+            todo.append(path)
+    return todo, why
+
+
+def estimate_frames(
+    paths: list[Path],
+    masks_json,
+    cams: dict,
+    tset: TemplateSet,
+    extractor: FeatureExtractor,
+    conf: dict,
+) -> dict[str, list[dict]]:
+    """{stem: its H hypotheses, JSON-ready} for the frames ``paths``."""
+    if not paths:
+        return {}
+    masks_dir = Path(masks_json).parent / "masks"
+    refiner = make_refiner(tset, conf)
+    frames = {}
+    for path in paths:
+        stem = path.stem
+        mask = cv2.imread(str(masks_dir / f"{stem}.png"), cv2.IMREAD_GRAYSCALE) > 0
         image = read_image(path)
         if image.shape[:2] != mask.shape:
             raise ValueError(
@@ -226,6 +228,50 @@ def estimate_object(
         frames[stem] = [_json_hyp(h) for h in hyps]
     if refiner is not None:
         refiner.close()
+    return frames
+
+
+def estimate_object(
+    conf: Mapping | None,
+    images_dir: str | Path,
+    masks_json: str | Path,
+    cameras: str | Path,
+    tset: TemplateSet,
+    extractor: FeatureExtractor | None = None,
+    helper: FrameHelper | None = None,
+) -> dict:
+    """hypotheses.json's content for one object: every frame with a mask and a camera.
+
+    Masks are the ``masks/`` folder beside ``masks_json``. Frames the segmenter or SfM left
+    out, or whose mask is too small, are listed under ``missing`` with the reason in ``why``;
+    a failed upstream stage (a ``status`` other than ok) is passed on with no frames. A
+    ``helper`` (a second process) takes every other frame; should it fail, its frames are
+    done here.
+    """
+    conf = make_conf(conf)
+    masks_doc, cams = read_json(masks_json), read_json(cameras)
+    status = upstream_status(cams, masks_doc)
+    extractor = extractor or make_extractor(tset.conf)
+    todo, why = frame_list(conf, images_dir, masks_json, cams) if status == "ok" else ([], {})
+    t0 = time.perf_counter()
+    theirs = todo[1::2] if helper is not None and len(todo) >= MIN_SPLIT_FRAMES else []
+    if helper is not None:
+        helper.start([p.stem for p in theirs])
+    try:
+        frames = estimate_frames(
+            [p for p in todo if p not in theirs], masks_json, cams, tset, extractor, conf
+        )
+    except BaseException:
+        if helper is not None:
+            helper.proc.kill()
+            helper.result()
+        raise
+    helped = helper.result() if helper is not None else None
+    if theirs and helped is None:
+        frames.update(estimate_frames(theirs, masks_json, cams, tset, extractor, conf))
+    elif helped:
+        frames.update(helped)
+    frames = {p.stem: frames[p.stem] for p in todo}
     return {
         "units": "m",
         "stage": "coarse_pose",
@@ -236,9 +282,74 @@ def estimate_object(
         "n_hypotheses": conf["n_hypotheses"],
         "seconds_per_frame": round((time.perf_counter() - t0) / max(len(frames), 1), 4),
         "frames": frames,
-        "missing": missing,
+        "missing": sorted(why),
         "why": why,
     }
+
+
+MIN_SPLIT_FRAMES = 8
+"""A second process pays for itself from about this many frames (its start-up is ~2 s)."""
+
+
+class FrameHelper:
+    """A second process estimating some of an object's frames (``python -m`` this module).
+
+    A process of its own, not a fork (the parent holds EGL and OpenMP state) nor a
+    multiprocessing spawn (that would import the rule's script, and run the rule, again). It
+    starts at once, loading the templates while the parent does, and is told its frames by
+    :meth:`start`; :meth:`result` is None where it failed (its log is in the parent's).
+    """
+
+    def __init__(self, images, masks, cameras, templates, conf):
+        self.folder = Path(tempfile.mkdtemp(prefix="coarse_pose-"))
+        job = {
+            "images": str(images),
+            "masks": str(masks),
+            "cameras": str(cameras),
+            "templates": str(templates),
+            "conf": dict(conf or {}),
+            "out": str(self.folder / "frames.json"),
+        }
+        (self.folder / "job.json").write_text(json.dumps(job))
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "poseidon.pose.coarse_pose", str(self.folder / "job.json")],
+            stdin=subprocess.PIPE,
+            text=True,
+        )
+
+    def start(self, stems: list[str]) -> None:
+        """Hand over the frames (none: the helper quits)."""
+        self.n = len(stems)
+        try:
+            self.proc.stdin.write(json.dumps(stems) + "\n")
+            self.proc.stdin.close()
+        except OSError:
+            pass
+
+    def result(self) -> dict | None:
+        """{stem: hypotheses} of the helper's frames, None if it failed."""
+        code = self.proc.wait()
+        out = self.folder / "frames.json"
+        frames = read_json(out) if code == 0 and out.is_file() else None
+        shutil.rmtree(self.folder, ignore_errors=True)
+        if frames is None and self.n:
+            print(f"coarse_pose: the helper process failed (exit {code})", file=sys.stderr)
+        return frames
+
+
+def _helper_main(job_path: str) -> None:
+    """Entry point of :class:`FrameHelper`'s process."""
+    job = json.loads(Path(job_path).read_text())
+    conf = make_conf(job["conf"])
+    tset = load_templates(job["templates"])
+    extractor = make_extractor(tset.conf)
+    stems = set(json.loads(sys.stdin.readline() or "[]"))
+    if not stems:
+        return
+    cams = read_json(job["cameras"])
+    paths = [p for p in sorted(Path(job["images"]).glob("*.png")) if p.stem in stems]
+    frames = estimate_frames(paths, job["masks"], cams, tset, extractor, conf)
+    write_json(job["out"], frames)
 
 
 def run(
@@ -249,13 +360,22 @@ def run(
     templates: Path,
     hypotheses: Path,
     conf: Mapping | None = None,
+    threads: int = 1,
 ) -> Path:
     """The coarse_pose stage: H hypotheses per frame of ``images`` (their masks.json ``masks``
-    and ``cameras``) against the CAD model's ``templates``, to ``hypotheses`` (returned)."""
-    result = estimate_object(conf, images, masks, cameras, load_templates(templates))
+    and ``cameras``) against the CAD model's ``templates``, to ``hypotheses`` (returned).
+    With 2 ``threads`` a second process takes half of the frames (:class:`FrameHelper`)."""
+    helper = None
+    if threads >= 2:
+        helper = FrameHelper(images, masks, cameras, templates, conf)
+    result = estimate_object(conf, images, masks, cameras, load_templates(templates), helper=helper)
     print(
         f"{len(result['frames'])} frames, {len(result['missing'])} missing, "
         f"{result['seconds_per_frame']} s per frame ({result['backend']})",
         file=sys.stderr,
     )
     return write_json(hypotheses, result)
+
+
+if __name__ == "__main__":
+    _helper_main(sys.argv[1])

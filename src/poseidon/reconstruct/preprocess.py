@@ -8,6 +8,7 @@ change). Uniform dark water is stable too but has no edges, so it is not taken.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import cv2
@@ -115,18 +116,23 @@ def preprocess_images(
     overlay_mask: Path | None = None,
     crop: list[int] | None = None,
     conf: dict | None = None,
+    threads: int = 1,
 ) -> tuple[dict, np.ndarray]:
-    """Crop and inpaint every frame of ``in_dir`` into ``out_dir``; return report and mask."""
+    """Crop and inpaint every frame of ``in_dir`` into ``out_dir``; return report and mask.
+    Frames are read, inpainted and written on ``threads`` threads (OpenCV releases the GIL)."""
     conf = merge_conf(default_conf, conf, "preprocess")
     paths = sorted(p for p in Path(in_dir).iterdir() if p.suffix.lower() in {".jpg", ".png"})
     if not paths:
         raise ValueError(f"{in_dir}: no frames to preprocess")
-    images = []
-    for p in paths:
+
+    def read(p: Path) -> np.ndarray:
         im = cv2.imread(str(p), cv2.IMREAD_COLOR)
         if im is None:
             raise ValueError(f"{p}: cannot be decoded as an image")
-        images.append(apply_crop(im, crop))
+        return apply_crop(im, crop)
+
+    pool = ThreadPoolExecutor(max(1, threads))
+    images = list(pool.map(read, paths))
     shape = images[0].shape[:2]
     report: dict = {"crop": crop, "n_frames": len(images)}
     if overlay_mask is not None:
@@ -143,8 +149,14 @@ def preprocess_images(
     for p, im in zip(paths, images, strict=True):
         if im.shape[:2] != shape:
             raise ValueError(f"{p}: frame size {im.shape[1]}x{im.shape[0]} differs from the clip")
+
+    def write(p: Path, im: np.ndarray) -> None:
         out = inpaint(im, mask, conf["inpaint_radius"], conf["mask_dilate_px"])
-        cv2.imwrite(str(out_dir / f"{p.stem}.png"), out)
+        if not cv2.imwrite(str(out_dir / f"{p.stem}.png"), out):
+            raise OSError(f"{out_dir / (p.stem + '.png')}: cannot write the frame")
+
+    with pool:
+        list(pool.map(write, paths, images))
     return report, mask
 
 
@@ -157,12 +169,13 @@ def run(
     overlay: Path,
     crop: list[int] | None = None,
     conf: dict | None = None,
+    threads: int = 1,
 ) -> Path:
     """The preprocess stage: the frames of ``raw`` cropped and inpainted into ``images``; the
     overlay used (the dive's ``dive_overlay``, if it names one, else detected) to ``overlay``
     and what was done to ``report`` (preprocess.json)."""
     given = Path(dive_overlay[0]) if dive_overlay else None
-    result, mask = preprocess_images(raw, images, given, crop, conf)
+    result, mask = preprocess_images(raw, images, given, crop, conf, threads)
     if not cv2.imwrite(str(overlay), mask.astype(np.uint8) * 255):
         raise OSError(f"{overlay}: cannot write the overlay mask")
     return write_json(report, result)
