@@ -128,25 +128,32 @@ def test_margin_erodes_by_meters_at_the_objects_range():
     assert radius == pytest.approx(90, abs=1.5)
 
 
-def test_main_writes_hypotheses_and_lists_what_is_missing(barrel, tset, tmp_path):
-    obj = tmp_path / "obj"
-    (obj / "images").mkdir(parents=True)
-    (obj / "masks").mkdir()
-    cams = {"units": "unscaled", "frames": {}, "failed": ["000003"]}
-    for k, tid in enumerate((10, 47, 80)):
+def _object_folder(barrel, tset, root, template_ids, no_camera=None):
+    """images/, masks/, masks.json and cameras.json of renders of ``template_ids``' views;
+    frame ``no_camera`` failed in sfm."""
+    (root / "images").mkdir(parents=True)
+    (root / "masks").mkdir()
+    cams = {"units": "unscaled", "frames": {}, "failed": [no_camera] if no_camera else []}
+    for k, tid in enumerate(template_ids):
         stem = f"{k + 1:06d}"
         image, mask = render_query(barrel, query_pose(tset, tid, 0.1, 0.05))
-        cv2.imwrite(str(obj / "images" / f"{stem}.png"), cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
-        cv2.imwrite(str(obj / "masks" / f"{stem}.png"), mask.astype(np.uint8) * 255)
-        if stem != "000003":
+        cv2.imwrite(str(root / "images" / f"{stem}.png"), cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
+        cv2.imwrite(str(root / "masks" / f"{stem}.png"), mask.astype(np.uint8) * 255)
+        if stem != no_camera:
             cams["frames"][stem] = {
                 "K": K.tolist(),
                 "T_cam2world": np.eye(4).tolist(),
                 "width": W,
                 "height": H,
             }
-    (obj / "cameras.json").write_text(json.dumps(cams))
-    (obj / "masks.json").write_text(json.dumps({"frames": {}, "missing": []}))
+    (root / "cameras.json").write_text(json.dumps(cams))
+    (root / "masks.json").write_text(json.dumps({"frames": {}, "missing": []}))
+    return root
+
+
+def test_main_writes_hypotheses_and_lists_what_is_missing(barrel, tset, tmp_path):
+    obj = _object_folder(barrel, tset, tmp_path / "obj", (10, 47, 80), no_camera="000003")
+    cams = json.loads((obj / "cameras.json").read_text())
     out = cp.estimate_object({}, obj / "images", obj / "masks.json", obj / "cameras.json", tset)
     assert out["status"] == "ok" and out["backend"] == "silhouette" and out["units"] == "m"
     assert sorted(out["frames"]) == ["000001", "000002"] and out["missing"] == ["000003"]
@@ -170,27 +177,6 @@ def test_main_writes_hypotheses_and_lists_what_is_missing(barrel, tset, tmp_path
     (obj / "cameras.json").write_text(json.dumps({**cams, "status": "sfm: no model"}))
     out = cp.estimate_object({}, obj / "images", obj / "masks.json", obj / "cameras.json", tset)
     assert out["status"] == "sfm: no model" and out["frames"] == {}
-
-
-def _object_folder(barrel, tset, root, template_ids):
-    """images/, masks/, masks.json and cameras.json of renders of ``template_ids``' views."""
-    (root / "images").mkdir(parents=True)
-    (root / "masks").mkdir()
-    cams = {"units": "unscaled", "frames": {}}
-    for k, tid in enumerate(template_ids):
-        stem = f"{k + 1:06d}"
-        image, mask = render_query(barrel, query_pose(tset, tid, 0.1, 0.05))
-        cv2.imwrite(str(root / "images" / f"{stem}.png"), cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
-        cv2.imwrite(str(root / "masks" / f"{stem}.png"), mask.astype(np.uint8) * 255)
-        cams["frames"][stem] = {
-            "K": K.tolist(),
-            "T_cam2world": np.eye(4).tolist(),
-            "width": W,
-            "height": H,
-        }
-    (root / "cameras.json").write_text(json.dumps(cams))
-    (root / "masks.json").write_text(json.dumps({"frames": {}, "missing": []}))
-    return root
 
 
 def test_a_helper_process_gives_the_same_hypotheses_and_a_failed_one_loses_none(
