@@ -254,17 +254,15 @@ def estimate_object(
     extractor = extractor or make_extractor(tset.conf)
     todo, why = frame_list(conf, images_dir, masks_json, cams) if status == "ok" else ([], {})
     t0 = time.perf_counter()
-    theirs = todo[1::2] if helper is not None and len(todo) >= MIN_SPLIT_FRAMES else []
+    split = helper is not None and len(todo) >= MIN_SPLIT_FRAMES
+    mine, theirs = (todo[0::2], todo[1::2]) if split else (todo, [])
     if helper is not None:
         helper.start([p.stem for p in theirs])
     try:
-        frames = estimate_frames(
-            [p for p in todo if p not in theirs], masks_json, cams, tset, extractor, conf
-        )
+        frames = estimate_frames(mine, masks_json, cams, tset, extractor, conf)
     except BaseException:
         if helper is not None:
-            helper.proc.kill()
-            helper.result()
+            helper.close()
         raise
     helped = helper.result() if helper is not None else None
     if theirs and helped is None:
@@ -311,6 +309,7 @@ class FrameHelper:
             "out": str(self.folder / "frames.json"),
         }
         (self.folder / "job.json").write_text(json.dumps(job))
+        self.n = 0
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "poseidon.pose.coarse_pose", str(self.folder / "job.json")],
             stdin=subprocess.PIPE,
@@ -335,6 +334,12 @@ class FrameHelper:
         if frames is None and self.n:
             print(f"coarse_pose: the helper process failed (exit {code})", file=sys.stderr)
         return frames
+
+    def close(self) -> None:
+        """Stop the helper and remove its folder (where the parent gives up)."""
+        self.proc.kill()
+        self.proc.wait()
+        shutil.rmtree(self.folder, ignore_errors=True)
 
 
 def _helper_main(job_path: str) -> None:
@@ -365,10 +370,14 @@ def run(
     """The coarse_pose stage: H hypotheses per frame of ``images`` (their masks.json ``masks``
     and ``cameras``) against the CAD model's ``templates``, to ``hypotheses`` (returned).
     With 2 ``threads`` a second process takes half of the frames (:class:`FrameHelper`)."""
-    helper = None
-    if threads >= 2:
-        helper = FrameHelper(images, masks, cameras, templates, conf)
-    result = estimate_object(conf, images, masks, cameras, load_templates(templates), helper=helper)
+    helper = FrameHelper(images, masks, cameras, templates, conf) if threads >= 2 else None
+    try:
+        tset = load_templates(templates)
+    except BaseException:
+        if helper is not None:
+            helper.close()
+        raise
+    result = estimate_object(conf, images, masks, cameras, tset, helper=helper)
     print(
         f"{len(result['frames'])} frames, {len(result['missing'])} missing, "
         f"{result['seconds_per_frame']} s per frame ({result['backend']})",

@@ -131,8 +131,8 @@ def preprocess_images(
             raise ValueError(f"{p}: cannot be decoded as an image")
         return apply_crop(im, crop)
 
-    pool = ThreadPoolExecutor(max(1, threads))
-    images = list(pool.map(read, paths))
+    with ThreadPoolExecutor(max(1, threads)) as pool:
+        images = list(pool.map(read, paths))
     shape = images[0].shape[:2]
     report: dict = {"crop": crop, "n_frames": len(images)}
     if overlay_mask is not None:
@@ -155,7 +155,7 @@ def preprocess_images(
         if not cv2.imwrite(str(out_dir / f"{p.stem}.png"), out):
             raise OSError(f"{out_dir / (p.stem + '.png')}: cannot write the frame")
 
-    with pool:
+    with ThreadPoolExecutor(max(1, threads)) as pool:
         list(pool.map(write, paths, images))
     return report, mask
 
