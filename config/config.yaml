@@ -60,15 +60,19 @@ sfm:
   peak_threshold: 0.004
   # CLAHE clip limit of the grey copies that features are found on (0: no equalisation).
   clahe_clip: 2.0
-  # Pairs to match: sequential (neighbours in time), exhaustive (every pair), or auto
-  # (exhaustive up to exhaustive_max_images frames, sequential above). Every pair of a short
-  # clip ties the frames where the ROV comes back past the object, which pins the focal
-  # length: on three 30-frame clips its error fell from 0.8-1.4 % (sequential) to 0.04-1.6 %.
-  matching: auto
-  exhaustive_max_images: 50
-  # Sequential matching: each frame is matched with the next `overlap` frames, or with
-  # quadratic_overlap with those 1, 2, 4, ... 2^(overlap-1) frames ahead instead (COLMAP 3.12+
-  # does one or the other, not both).
+  # Pairs to match: retrieval (each frame with its next `overlap` frames and with the
+  # `loop_pairs` frames outside that window that look most alike: a bag of visual words
+  # clustered from the clip's own SIFT, `vocabulary_words` words), sequential (the next
+  # `overlap` frames only) or exhaustive (every pair). Retrieval's pairs grow as the frames,
+  # exhaustive's as their square; the loop partners tie the frames where the ROV comes back
+  # past the object, which pins the focal length (on the 40-frame 1280x720 benchmark clip:
+  # 479 pairs instead of 780, focal error -0.19 % against -0.25 % with every pair).
+  matching: retrieval
+  loop_pairs: 5
+  vocabulary_words: 1024
+  # Neighbours in time: each frame is matched with the next `overlap` frames, or (sequential
+  # only) with quadratic_overlap with those 1, 2, 4, ... 2^(overlap-1) frames ahead instead
+  # (COLMAP 3.12+ does one or the other, not both).
   overlap: 10
   quadratic_overlap: false
   # Matches a pair needs after geometric verification to count.

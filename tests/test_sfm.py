@@ -130,12 +130,11 @@ def test_known_camera_is_kept_and_a_bad_frame_is_listed_as_failed(clip, tmp_path
 
 
 def test_matching_mode_and_camera_checks():
-    conf = {**sfm.default_conf, "exhaustive_max_images": 20}
-    assert sfm.matching_mode(conf, 12) == "exhaustive"
-    assert sfm.matching_mode(conf, 40) == "sequential"
-    assert sfm.matching_mode({**conf, "matching": "sequential"}, 5) == "sequential"
-    with pytest.raises(ValueError, match="matching"):
-        sfm.matching_mode({**conf, "matching": "vocab"}, 5)
+    conf = dict(sfm.default_conf)
+    assert sfm.matching_mode(conf) == "retrieval"
+    assert sfm.matching_mode({**conf, "matching": "sequential"}) == "sequential"
+    with pytest.raises(ValueError, match="matching: expected one of retrieval"):
+        sfm.matching_mode({**conf, "matching": "auto"})
     assert colmap_camera.known_camera(None) is None
     pinhole = {"model": "SIMPLE_PINHOLE", "params": [500, 320, 240]}
     assert colmap_camera.known_camera(pinhole, [20, 10, 0, 0])[1] == [500.0, 300.5, 230.5]

@@ -1,13 +1,14 @@
 """The sfm stage (paper 3.7): COLMAP structure-from-motion of one clip, in-process with pycolmap.
 
-SIFT on contrast-equalised frames (deep-sea footage is dark and flat), sequential matching
-along the clip (exhaustive for short clips, where a wide baseline between few frames needs
-every pair), incremental mapping with one shared camera: unknown intrinsics (focal length,
-radial distortion, then the principal point) are refined, the dive's known camera is held
-fixed. The largest model is kept; the undistort stage then takes its lens out of the frames.
+SIFT on contrast-equalised frames (deep-sea footage is dark and flat), matching of neighbours
+in time plus loop partners found by retrieval (:mod:`poseidon.reconstruct.pairs`), incremental
+mapping with one shared camera: unknown intrinsics (focal length, radial distortion, then the
+principal point) are refined, the dive's known camera is held fixed. The largest model is
+kept; the undistort stage then takes its lens out of the frames.
 
-COLMAP's sequential matcher pairs images by database id, not by name, so the frames are added
-to the database one by one in time order (name order, as in the dive format).
+COLMAP's sequential matcher (and the retrieval schedule's time window) pairs images by database
+id, not by name, so the frames are added to the database one by one in time order (name order,
+as in the dive format).
 
 COLMAP puts the origin of pixel coordinates at the corner of the first pixel, OpenCV at its
 centre: principal points are shifted by half a pixel on the way in and out
@@ -29,6 +30,7 @@ from poseidon.core.config import merge_conf
 from poseidon.core.gpu import cuda_unavailable
 from poseidon.core.io import write_json
 from poseidon.geometry.transforms import invert
+from poseidon.reconstruct import pairs
 from poseidon.reconstruct.colmap_camera import camera_dict, known_camera, to_opencv
 
 IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg"}
@@ -43,10 +45,11 @@ default_conf = {
     "max_num_features": 4096,
     "peak_threshold": 0.004,
     "clahe_clip": 2.0,
-    "matching": "auto",
+    "matching": "retrieval",
     "overlap": 10,
     "quadratic_overlap": False,
-    "exhaustive_max_images": 50,
+    "loop_pairs": 5,
+    "vocabulary_words": 1024,
     "min_num_inliers": 15,
     "num_threads": -1,
     "seed": 0,
@@ -131,13 +134,14 @@ def extract(database: Path, image_dir: Path, names: list[str], conf: dict, reade
     )
 
 
-def matching_mode(conf: dict, n_images: int) -> str:
-    """``sequential`` or ``exhaustive``: ``auto`` takes every pair of a short clip."""
+MATCHING = ("retrieval", "sequential", "exhaustive")
+
+
+def matching_mode(conf: dict) -> str:
+    """``sfm.matching``, checked: ``retrieval``, ``sequential`` or ``exhaustive``."""
     mode = conf["matching"]
-    if mode == "auto":
-        return "exhaustive" if n_images <= conf["exhaustive_max_images"] else "sequential"
-    if mode not in ("sequential", "exhaustive"):
-        raise ValueError(f"sfm.matching: expected auto, sequential or exhaustive, got {mode!r}")
+    if mode not in MATCHING:
+        raise ValueError(f"sfm.matching: expected one of {', '.join(MATCHING)}, got {mode!r}")
     return mode
 
 
@@ -148,14 +152,23 @@ def serial_threads(conf: dict) -> int:
     return 1 if conf["deterministic"] else conf["num_threads"]
 
 
-def match(database: Path, mode: str, conf: dict) -> None:
-    """Match image pairs and verify them geometrically (two-view geometry)."""
+def match(database: Path, mode: str, conf: dict, work_dir: Path) -> int:
+    """Match image pairs and verify them geometrically (two-view geometry); ``retrieval``
+    writes its match list into ``work_dir``. Returns the number of pairs matched."""
     opts = pycolmap.FeatureMatchingOptions()
     opts.num_threads = serial_threads(conf)
     verify = pycolmap.TwoViewGeometryOptions()
     verify.min_num_inliers = conf["min_num_inliers"]
     verify.ransac.random_seed = conf["seed"]
-    if mode == "sequential":
+    if mode == "retrieval":
+        pairing = pycolmap.ImportedPairingOptions()
+        pairing.match_list_path = Path(work_dir) / "pairs.txt"
+        pairs.write_pairs(
+            pairing.match_list_path, database, conf["overlap"], conf["loop_pairs"],
+            conf["vocabulary_words"], conf["seed"],
+        )  # fmt: skip
+        pycolmap.match_image_pairs(database, opts, pairing, verify, device=sift_device(conf))
+    elif mode == "sequential":
         pairing = pycolmap.SequentialPairingOptions()
         pairing.overlap = conf["overlap"]
         pairing.quadratic_overlap = conf["quadratic_overlap"]
@@ -168,6 +181,11 @@ def match(database: Path, mode: str, conf: dict) -> None:
             verify,
             device=sift_device(conf),
         )
+    db = pycolmap.Database.open(database)
+    try:
+        return int(db.num_matched_image_pairs())
+    finally:
+        db.close()
 
 
 def map_incremental(
@@ -349,7 +367,7 @@ def reconstruct(
     conf: dict, image_dir: Path, output_dir: Path, names: list[str], known: tuple | None
 ) -> dict:
     """SIFT, matching and incremental mapping into ``output_dir``; the sfm.json content."""
-    mode = matching_mode(conf, len(names))
+    mode = matching_mode(conf)
     database = output_dir / "database.db"
     pycolmap.set_random_seed(conf["seed"])
     reader = _reader_options(conf, known)
@@ -360,7 +378,7 @@ def reconstruct(
             features_dir = _contrast_copies(image_dir, names, tmp, conf["clahe_clip"])
         create_database(database, features_dir, names, reader)
         extract(database, features_dir, names, conf, reader)
-        match(database, mode, conf)
+        n_pairs = match(database, mode, conf, tmp)
         if known is None:
             rec = map_robustly(database, image_dir, tmp, conf, len(names))
         else:
@@ -372,4 +390,4 @@ def reconstruct(
         refine_principal_point(rec, serial_threads(conf))
     rec.write(output_dir)
     device = "cuda" if sift_device(conf) == pycolmap.Device.cuda else "cpu"
-    return {**cameras_report(rec, names), "matching": mode, "device": device}
+    return {**cameras_report(rec, names), "matching": mode, "n_pairs": n_pairs, "device": device}

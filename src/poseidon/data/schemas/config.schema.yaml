@@ -47,10 +47,11 @@ properties:
       max_num_features: {type: integer, minimum: 100}
       peak_threshold: {type: number, exclusiveMinimum: 0}
       clahe_clip: {type: number, minimum: 0}
-      matching: {enum: [auto, sequential, exhaustive]}
-      exhaustive_max_images: {type: integer, minimum: 0}
+      matching: {enum: [retrieval, sequential, exhaustive]}
       overlap: {type: integer, minimum: 1}
       quadratic_overlap: {type: boolean}
+      loop_pairs: {type: integer, minimum: 0}
+      vocabulary_words: {type: integer, minimum: 2}
       min_num_inliers: {type: integer, minimum: 5}
       seed: {type: integer, minimum: 0}
       deterministic: {type: boolean}
