@@ -65,8 +65,9 @@ sfm:
   # clustered from the clip's own SIFT, `vocabulary_words` words), sequential (the next
   # `overlap` frames only) or exhaustive (every pair). Retrieval's pairs grow as the frames,
   # exhaustive's as their square; the loop partners tie the frames where the ROV comes back
-  # past the object, which pins the focal length (on the 40-frame 1280x720 benchmark clip:
-  # 479 pairs instead of 780, focal error -0.19 % against -0.25 % with every pair).
+  # past the object, which pins the focal length. On the 40-frame 1280x720 benchmark clip:
+  # 495 pairs instead of 780, sfm 174 s instead of 212, focal error -0.22 % (-0.25 % with
+  # every pair).
   matching: retrieval
   loop_pairs: 5
   vocabulary_words: 1024
