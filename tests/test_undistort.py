@@ -253,3 +253,30 @@ def test_a_lens_that_moves_no_pixel_keeps_its_frames(wide_clip, tmp_path):
     np.testing.assert_allclose(pinhole.params, [params[0], params[0], params[1], params[2]])
     K = np.array(next(iter(cams["frames"].values()))["K"])
     assert K[0, 0] == pytest.approx(params[0]) and K[0, 2] == pytest.approx(params[1] - 0.5)
+
+
+@pytest.mark.parametrize(
+    "model, params, roi",
+    [
+        ("RADIAL", [640.0, 655.3, 352.8, -0.28, 0.06], 1.0),  # strong barrel, off-centre
+        ("OPENCV", [700.0, 690.0, 630.0, 370.0, 0.08, -0.02, 0.001, -0.002], 1.0),
+        ("RADIAL", [560.0, 640.0, 360.0, -0.3, -0.2], None),  # folds over: the stage's roi
+    ],
+)
+def test_frames_are_warped_as_colmaps_undistorter_warps_them(model, params, roi):
+    """The remap tables give COLMAP's own undistortion (pycolmap.undistort_image) of a
+    textured frame to within one grey level, the output size included."""
+    cam = pycolmap.Camera(model=model, width=1280, height=720, params=params)
+    if roi is None:
+        roi = undistort.invertible_roi(cam)
+        assert roi < 0.6
+    rng = np.random.default_rng(4)
+    frame = cv2.GaussianBlur((rng.random((720, 1280, 3)) * 255).astype(np.uint8), (9, 9), 3)
+    bitmap = pycolmap.Bitmap.from_array(frame)
+    ref, _ = pycolmap.undistort_image(undistort.undistort_options(roi), bitmap, cam)
+    ref = ref.to_array().reshape(ref.height, ref.width, 3).astype(int)
+    ours = undistort.resample(frame, cam, roi).astype(int)
+    assert ours.shape == ref.shape
+    inner = (slice(2, -2), slice(2, -2))  # the border row: COLMAP leaves it black
+    diff = np.abs(ours[inner] - ref[inner])
+    assert diff.max() <= 1 and diff.mean() < 0.1
