@@ -85,6 +85,14 @@ sfm:
   # pair, and the burial depth of the integration clip moved by up to 19 mm between runs;
   # false: faster sfm on many cores, runs that differ.
   deterministic: true
+  # Bundle adjustments (the mapper's and the final one) stop once an iteration changes the
+  # cost by less than this fraction (COLMAP's default 0 runs to its iteration cap), and the
+  # mapper's global adjustments leave out the 3D points that add no coverage of the frames
+  # (COLMAP's ignore_redundant_points3D). On the 1280x720 benchmark clip, mapping 80 frames
+  # took 196 s of CPU with neither and 84 s with both (40 frames: 46 -> 28 s with the points
+  # left out), and the focal error went from +0.015 % to +0.020 % (40: -0.22 % both).
+  ba_function_tolerance: 1.0e-6
+  ba_skip_redundant_points: true
   # Where SIFT extraction and matching run: auto (the GPU where pycolmap has CUDA, i.e.
   # `bash run.sh --gpu`, and the machine has a CUDA device; else the CPU), cpu or cuda.
   device: auto

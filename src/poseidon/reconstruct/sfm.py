@@ -54,6 +54,8 @@ default_conf = {
     "num_threads": -1,
     "seed": 0,
     "deterministic": True,
+    "ba_function_tolerance": 1e-6,
+    "ba_skip_redundant_points": True,
     "device": "auto",
 }
 
@@ -203,6 +205,9 @@ def map_incremental(
     opts.ba_refine_extra_params = not fixed_intrinsics
     opts.mapper.abs_pose_refine_focal_length = not fixed_intrinsics
     opts.mapper.abs_pose_refine_extra_params = not fixed_intrinsics
+    opts.ba_local_function_tolerance = conf["ba_function_tolerance"]
+    opts.ba_global_function_tolerance = conf["ba_function_tolerance"]
+    opts.mapper.ba_global_ignore_redundant_points3D = conf["ba_skip_redundant_points"]
     models = pycolmap.incremental_mapping(database, image_dir, work_dir, opts)
     if not models:
         raise SfmError(
@@ -261,12 +266,13 @@ def map_robustly(
     return best
 
 
-def refine_principal_point(rec: pycolmap.Reconstruction, num_threads: int) -> None:
+def refine_principal_point(rec: pycolmap.Reconstruction, conf: dict) -> None:
     """Global bundle adjustment of the whole model with f, cx and cy free."""
     opts = pycolmap.BundleAdjustmentOptions()
     opts.refine_principal_point = True
     opts.print_summary = False
-    opts.ceres.solver_options.num_threads = num_threads
+    opts.ceres.solver_options.num_threads = serial_threads(conf)
+    opts.ceres.solver_options.function_tolerance = conf["ba_function_tolerance"]
     pycolmap.bundle_adjustment(rec, opts)
 
 
@@ -387,7 +393,7 @@ def reconstruct(
             rec = map_incremental(database, image_dir, models, conf, fixed_intrinsics=True)
     enough = rec.num_reg_images() >= conf["principal_point_min_frames"]
     if conf["refine_principal_point"] and enough and known is None:
-        refine_principal_point(rec, serial_threads(conf))
+        refine_principal_point(rec, conf)
     rec.write(output_dir)
     device = "cuda" if sift_device(conf) == pycolmap.Device.cuda else "cpu"
     return {**cameras_report(rec, names), "matching": mode, "n_pairs": n_pairs, "device": device}

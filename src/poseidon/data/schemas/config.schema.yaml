@@ -55,6 +55,8 @@ properties:
       min_num_inliers: {type: integer, minimum: 5}
       seed: {type: integer, minimum: 0}
       deterministic: {type: boolean}
+      ba_function_tolerance: {type: number, minimum: 0}
+      ba_skip_redundant_points: {type: boolean}
       device: {enum: [auto, cpu, cuda]}
     additionalProperties: false
   undistort:
