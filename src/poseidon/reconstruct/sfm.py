@@ -292,9 +292,12 @@ def reprojection_errors(rec: pycolmap.Reconstruction) -> np.ndarray:
     return np.concatenate(errors) if errors else np.zeros(0)
 
 
-def cameras_report(rec: pycolmap.Reconstruction, names: list[str]) -> dict:
+def cameras_report(
+    rec: pycolmap.Reconstruction, names: list[str], reprojection_error: float | None = None
+) -> dict:
     """sfm.json: the estimated camera (lens included), K and T_cam2world of each registered
-    frame (COLMAP frame), failed frames."""
+    frame (COLMAP frame), failed frames; the median reprojection error is measured unless
+    given (the undistort stage passes on sfm's)."""
     frames = {}
     camera = None
     for image in sorted(rec.images.values(), key=lambda im: im.name):
@@ -309,7 +312,9 @@ def cameras_report(rec: pycolmap.Reconstruction, names: list[str]) -> dict:
             "width": int(cam.width),
             "height": int(cam.height),
         }
-    errors = reprojection_errors(rec)
+    if reprojection_error is None:
+        errors = reprojection_errors(rec)
+        reprojection_error = float(np.median(errors)) if len(errors) else None
     return {
         "units": "unscaled",
         "stage": "sfm",
@@ -317,7 +322,7 @@ def cameras_report(rec: pycolmap.Reconstruction, names: list[str]) -> dict:
         "camera": camera,
         "frames": frames,
         "failed": [Path(n).stem for n in names if Path(n).stem not in frames],
-        "reprojection_error_px": float(np.median(errors)) if len(errors) else None,
+        "reprojection_error_px": reprojection_error,
         "n_points3D": int(rec.num_points3D()),
     }
 

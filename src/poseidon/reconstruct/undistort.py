@@ -237,10 +237,9 @@ def run(
         "roi": roi,
     }
     out = {
-        **cameras_report(rec, []),
+        **cameras_report(rec, [], report["reprojection_error_px"]),
         "stage": "undistort",
         "camera": camera,
         "failed": report["failed"],
-        "reprojection_error_px": report["reprojection_error_px"],
     }
     return write_json(cameras_json, out)
