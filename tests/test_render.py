@@ -66,6 +66,40 @@ def test_depth_is_true_z_of_fronto_parallel_plane(renderer):
     assert out.depth.dtype == np.float32 and out.depth.shape == (H, W)
 
 
+def test_depth_only_pass_puts_the_corner_and_the_depth_where_the_full_pass_does(renderer):
+    # The pass the contour refiner takes (no colour, no masks): the same coverage rule as
+    # test_box_corner_lands_on_its_pixel, and metric z.
+    front = 1.9
+    x0 = (133.25 - K[0, 2]) * front / K[0, 0] + 0.2
+    y0 = (97.25 - K[1, 2]) * front / K[1, 1] + 0.15
+    box = trimesh.creation.box(extents=[0.4, 0.3, 0.2])
+    T = make_T(np.eye(3), [x0, y0, front + 0.1])
+    depth = renderer.render([box], [T], K, color=False, masks=False).depth
+    v, u = np.nonzero(depth > 0)
+    assert (u.min(), v.min()) == (134, 98)
+    assert np.abs(depth[v, u] - front).max() < 2e-3
+
+
+def test_camera_and_lights_follow_every_call(renderer):
+    sphere = trimesh.creation.icosphere(subdivisions=4, radius=0.2)
+    T = make_T(np.eye(3), [0.0, 0.0, 2.0])
+    shifted = K.copy()
+    shifted[0, 2] += 10.0
+
+    def centre_u(K_):
+        v, u = np.nonzero(renderer.render([sphere], [T], K_, color=False, masks=False).depth)
+        return u.mean()
+
+    first, moved, back = centre_u(K), centre_u(shifted), centre_u(K)
+    assert abs(moved - first - 10.0) < 0.05 and back == first
+    dim, bright = (
+        renderer.render([sphere], [T], K, lights=[Light("directional", intensity=i)]).color
+        for i in (1.0, 4.0)
+    )
+    lit = renderer.render([sphere], [T], K, flat=True).masks[0]
+    assert bright[lit].mean() > 1.5 * dim[lit].mean()
+
+
 def test_masks_are_visible_pixels_with_occlusion(renderer):
     front = trimesh.creation.icosphere(subdivisions=3, radius=0.15)
     back = trimesh.creation.box(extents=[0.8, 0.6, 0.05])

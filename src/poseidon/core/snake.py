@@ -35,8 +35,34 @@ def rule_arguments(func: Callable, snakemake) -> dict:
 
 def run_rule(func: Callable, snakemake):
     """Send stderr, the C++ libraries' file descriptor 2 included, to the rule's log, then
-    call ``func`` with the rule's files; returns what it returns."""
+    call ``func`` with the rule's files; returns what it returns.
+
+    The BLAS and OpenMP pools get the job's threads: Snakemake sets ``OMP_NUM_THREADS`` for
+    shell jobs only, and a script job's numpy would otherwise start a thread per core beside
+    the jobs running next to it (a 1-thread job's skinny products then ran 2x slower on a
+    2-core machine). With ``POSEIDON_PROFILE`` set to a folder, the call runs under cProfile
+    and its statistics go to ``<folder>/<rule>-<wildcards>.prof`` (``python -m pstats``)."""
+    from threadpoolctl import threadpool_limits
+
     if snakemake.log:
         sys.stderr = open(snakemake.log[0], "w", buffering=1)  # noqa: SIM115 (the job's log)
         os.dup2(sys.stderr.fileno(), 2)
-    return func(**rule_arguments(func, snakemake))
+    kwargs = rule_arguments(func, snakemake)
+    folder = os.environ.get("POSEIDON_PROFILE")
+    with threadpool_limits(limits=max(1, int(snakemake.threads))):
+        if not folder:
+            return func(**kwargs)
+        return _profiled(func, kwargs, folder, snakemake)
+
+
+def _profiled(func: Callable, kwargs: dict, folder: str, snakemake):
+    import cProfile
+
+    wildcards = "-".join(str(v) for v in snakemake.wildcards)
+    name = "-".join(p for p in (snakemake.rule, wildcards) if p)
+    os.makedirs(folder, exist_ok=True)
+    with cProfile.Profile() as profile:
+        try:
+            return func(**kwargs)
+        finally:
+            profile.dump_stats(os.path.join(folder, f"{name}.prof"))

@@ -6,7 +6,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import open3d as o3d
 
 from poseidon.geometry.transforms import make_T
 
@@ -28,6 +27,8 @@ def fit_plane(
 ) -> Plane:
     """RANSAC plane (``n . x + d = 0``, unit n) with ``threshold`` meters, then a least-squares
     refit on the inliers."""
+    import open3d as o3d  # here: the segment stage needs only refit, without open3d's 1.5 s
+
     points = np.asarray(points, dtype=float)
     if len(points) < 3:
         raise ValueError(f"need at least 3 floor points, got {len(points)}")

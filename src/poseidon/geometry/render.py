@@ -176,6 +176,8 @@ class Renderer:
         self._offscreen = pyrender.OffscreenRenderer(self.width, self.height)
         self._scene = pyrender.Scene(bg_color=[0.0, 0.0, 0.0, 1.0])
         self._camera_node = None
+        self._camera_K: np.ndarray | None = None
+        self._lights: list[Light] | None = None
         self._mesh_nodes: list[pyrender.Node] = []
         self._twin_nodes: dict[int, pyrender.Node] = {}
         self._light_nodes: list[pyrender.Node] = []
@@ -283,7 +285,11 @@ class Renderer:
         return np.divide(normals, length, out=np.zeros_like(normals), where=length > 0)
 
     def _set_camera(self, K: np.ndarray) -> None:
+        """Point the scene's camera at ``K``; the same K again changes nothing (renders over
+        many poses through one crop camera skip building a camera node each time)."""
         K = np.asarray(K, dtype=float)
+        if self._camera_K is not None and np.array_equal(K, self._camera_K):
+            return
         # pyrender maps x_cam/z_cam to the window coordinate fx*x/z + cx, whose pixel centres sit
         # at integer + 0.5; OpenCV puts pixel centres at integers, hence the half-pixel shift.
         camera = pyrender.IntrinsicsCamera(
@@ -297,13 +303,18 @@ class Renderer:
         if self._camera_node is not None:
             self._scene.remove_node(self._camera_node)
         self._camera_node = self._scene.add(camera, pose=_CV2GL)
+        self._camera_K = K.copy()
 
     def _set_lights(self, lights: Sequence[Light]) -> None:
+        lights = list(lights)
+        if lights == self._lights:
+            return
         for node in self._light_nodes:
             self._scene.remove_node(node)
         self._light_nodes = [_light_node(light) for light in lights]
         for node in self._light_nodes:
             self._scene.add_node(node)
+        self._lights = lights
 
     def render(
         self,
@@ -333,7 +344,8 @@ class Renderer:
         self._set_camera(K)
         if lights is None:
             lights = [Light(kind="directional", intensity=3.0)]
-        self._set_lights([] if flat else lights)
+        if color:  # lights shade the colour pass only
+            self._set_lights([] if flat else lights)
         amb = np.broadcast_to(np.asarray(ambient, dtype=float), (3,))
         self._scene.ambient_light = amb
         self._scene.bg_color = [*bg_color, 1.0]
@@ -349,8 +361,15 @@ class Renderer:
         normal_map = None
         # Depth, masks and normals come from the segmentation pass: it samples pixel centres
         # only (no multisampling), like the masks, and is the cheapest pass there is.
-        if self._mesh_nodes:
-            seg_map = {node: _index_color(i) for i, node in enumerate(self._mesh_nodes)}
+        seg_map = {node: _index_color(i) for i, node in enumerate(self._mesh_nodes)}
+        if self._mesh_nodes and not (masks or normals):
+            # The same segmentation pass, reading back its depth only.
+            depth = self._offscreen.render(
+                self._scene,
+                flags=pyrender.RenderFlags.SEG | pyrender.RenderFlags.DEPTH_ONLY,
+                seg_node_map=seg_map,
+            )
+        elif self._mesh_nodes:
             seg, seg_depth = self._offscreen.render(
                 self._scene, flags=pyrender.RenderFlags.SEG, seg_node_map=seg_map
             )

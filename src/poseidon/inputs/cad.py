@@ -13,13 +13,16 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import trimesh
 import yaml
 from scipy.spatial.distance import cdist
 
 from poseidon.geometry.symmetry import load_symmetries, symmetry_transforms
+
+if TYPE_CHECKING:
+    import trimesh
 
 DEFAULT_REGISTRY = Path(__file__).resolve().parents[1] / "data" / "cad" / "models.yaml"
 """The repository's registry of the four Table 1 models."""
@@ -71,6 +74,8 @@ class CadModel:
 @functools.lru_cache(maxsize=32)
 def _read_mesh(path: str, mtime_ns: int, size: int) -> trimesh.Trimesh:
     """Parse a mesh file once per (path, mtime, size); raises ValueError if unusable."""
+    import trimesh  # here: stages that only read the registry skip its 1-2 s import
+
     try:
         mesh = trimesh.load(path, force="mesh", process=False)
     except Exception as exc:
@@ -93,6 +98,8 @@ def axial_dimensions(vertices: np.ndarray) -> tuple[float, float]:
 
 def bop_diameter(vertices: np.ndarray) -> float:
     """BOP object diameter: the largest distance (m) between any two of (N, 3) vertices."""
+    import trimesh
+
     v = np.asarray(vertices, dtype=float)
     if len(v) >= 4:
         try:

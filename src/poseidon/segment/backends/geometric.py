@@ -60,12 +60,20 @@ def view_centre(points: np.ndarray, cams: list[dict], window: float) -> tuple[np
     diagonal) of the image centre; then the median over cameras. Unlike intersecting the
     optical axes, this needs no convergent views.
     """
+    # Coordinates as rows: each camera's transform is then nine scaled row sums, about a third
+    # of the time of an (N, 3) product and its pixel arithmetic, for 300 000 points x 40 frames.
+    X, Y, Z = np.ascontiguousarray(np.asarray(points, dtype=float).T)
     targets, dists = [], []
     for cam in cams:
-        uv, z = project(points, cam)
-        centre = np.array([cam["width"], cam["height"]]) / 2.0
+        (r0, r1, r2), t, K = cam["T_world2cam"][:3, :3], cam["T_world2cam"][:3, 3], cam["K"]
+        z = r2[0] * X + r2[1] * Y + r2[2] * Z + t[2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            du = (r0[0] * X + r0[1] * Y + r0[2] * Z + t[0]) / z * K[0, 0] + K[0, 2]
+            dv = (r1[0] * X + r1[1] * Y + r1[2] * Z + t[1]) / z * K[1, 1] + K[1, 2]
+        du -= cam["width"] / 2.0
+        dv -= cam["height"] / 2.0
         radius = window * np.hypot(cam["width"], cam["height"])
-        near = (z > 0) & (np.linalg.norm(uv - centre, axis=1) < radius)
+        near = (z > 0) & (du * du + dv * dv < radius * radius)
         if near.sum() < 3:
             continue
         target = np.median(points[near], axis=0)
@@ -91,7 +99,7 @@ def fit_plane(
     floor, while a plane through an object that fills much of the view and the floor past it
     can gather as many inliers as the floor itself (a barrel 2 m away did).
     """
-    best, best_score = np.zeros(len(points), bool), -np.inf
+    best_n, best_d, best_score = None, 0.0, -np.inf
     for _ in range(iterations):
         a, b, c = points[rng.choice(len(points), 3, replace=False)]
         n = np.cross(b - a, c - a)
@@ -99,14 +107,19 @@ def fit_plane(
         if norm < 1e-12:
             continue
         n /= norm
-        height = points @ n - n @ a
-        inliers = np.abs(height) < threshold
-        score = float(inliers.sum())
+        height = points @ n
+        height -= n @ a
+        score = float(np.count_nonzero(np.abs(height) < threshold))
         if viewpoints is not None:
             side = np.sign(np.median(viewpoints @ n - n @ a)) or 1.0
-            score -= float(np.sum(side * height < -3.0 * threshold))
+            score -= float(np.count_nonzero(side * height < -3.0 * threshold))
         if score > best_score:
-            best, best_score = inliers, score
+            best_n, best_d, best_score = n, n @ a, score
+    best = np.zeros(len(points), bool)
+    if best_n is not None:
+        height = points @ best_n
+        height -= best_d
+        best = np.abs(height) < threshold
     if best.sum() < 3:
         raise ValueError("no floor plane found in the dense cloud")
     return refit(points, best, threshold, rounds=2)
