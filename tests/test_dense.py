@@ -102,6 +102,38 @@ def texture():
     return cv2.resize(noise, (4000, 4000), interpolation=cv2.INTER_CUBIC)
 
 
+def test_rectified_pair_keeps_only_the_rows_both_views_see(texture):
+    """View b pitched 12 degrees down against a: their rectified spans are offset by a fifth of
+    a frame. Every kept rectified row holds pixels of both views (no SGM work on rows without a
+    match), and the rows both see are all kept: the depth map covers a's part of the plane
+    that b sees and is the plane's."""
+    a = plane_view([0.0, 0.0, 0.0], hfov_deg=60.0)
+    b = plane_view([0.3, 0.0, 0.0], hfov_deg=60.0)
+    c, s_ = np.cos(np.deg2rad(12.0)), np.sin(np.deg2rad(12.0))
+    R = np.array([[1.0, 0, 0], [0, c, -s_], [0, s_, c]])
+    b = SparseView("v", b.K, R, -R @ np.array([0.3, 0.0, 0.0]), b.width, b.height, b.point_idx)
+    rect = Rectified(a, b, 4.0)
+    assert rect.ok, rect.why
+    seen = {}
+    for key, v in (("a", a), ("b", b)):
+        ones = np.full((v.height, v.width), 255, np.uint8)
+        seen[key] = cv2.warpPerspective(ones, rect.homography(key), rect.size[key]) > 0
+    rows_a, rows_b = seen["a"].any(axis=1), seen["b"].any(axis=1)
+    assert len(rows_a) == len(rows_b)
+    assert rows_a.all() and rows_b.all()
+    # b's frame in a's pixels: a's rows that b sees, about 240 - 500 tan(12 deg) of 240.
+    f = a.K[0, 0]
+    expected = a.height - f * np.tan(np.deg2rad(12.0))
+    assert abs(len(rows_a) - expected) < 0.1 * a.height, (len(rows_a), expected)
+    xyz = plane_points(0.6, 0.5)
+    depth = pair_depth(
+        rect, plane_image(a, texture), plane_image(b, texture), xyz, CpuMvs.default_conf
+    )
+    valid = depth > 0
+    assert valid.mean() > 0.4, valid.mean()
+    assert np.median(np.abs(depth[valid] - PLANE_Z)) < 0.01 * PLANE_Z
+
+
 def test_wide_angle_pair_with_corner_rays_facing_away_is_cropped_and_matched(texture):
     """100 degree views moving sideways and forward: rectified as a whole their corner rays
     lie 80 degrees off the rectified axis, so the pair is cropped to what both see; its rows

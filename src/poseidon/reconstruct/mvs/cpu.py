@@ -141,11 +141,17 @@ def valid_median(stack: np.ndarray, valid: np.ndarray, n: np.ndarray) -> np.ndar
     """Per pixel, the median of the ``valid`` entries of a (P, H, W) stack (``n`` of them; NaN
     where none), as ``np.nanmedian`` gives it: sorted once, the middle one or the mean of the
     two middle ones. nanmedian is two orders of magnitude slower on a few maps, with a
-    warning per empty pixel."""
-    ordered = np.sort(np.where(valid, stack, np.inf), axis=0)
-    lo = np.take_along_axis(ordered, np.maximum(n - 1, 0)[None] // 2, axis=0)[0]
-    hi = np.take_along_axis(ordered, (n // 2)[None], axis=0)[0]
-    med = np.where(n % 2 == 1, lo, (lo + hi) / 2)
+    warning per empty pixel. Two maps (the default ``pairs_per_view``) need no sort: the
+    middle ones are the smaller and the larger valid entry."""
+    if len(stack) <= 2:
+        lo = np.where(valid, stack, np.inf).min(axis=0)
+        hi = np.where(valid, stack, -np.inf).max(axis=0)
+    else:
+        ordered = np.sort(np.where(valid, stack, np.inf), axis=0)
+        lo = np.take_along_axis(ordered, np.maximum(n - 1, 0)[None] // 2, axis=0)[0]
+        hi = np.take_along_axis(ordered, (n // 2)[None], axis=0)[0]
+    with np.errstate(invalid="ignore"):  # inf - inf where no entry is valid: masked below
+        med = np.where(n % 2 == 1, lo, (lo + hi) / 2)
     return np.where(n > 0, med, np.nan).astype(stack.dtype)
 
 

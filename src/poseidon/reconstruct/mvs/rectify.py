@@ -12,12 +12,12 @@ class Rectified:
     """A rectified pair (Fusiello): shared rotation ``R`` (world to rectified), focal ``f``,
     per-view principal points; view b sits at +``baseline`` along the rectified x axis.
 
-    Each rectified image holds its whole view. Where that cannot be (a wide-angle view whose
-    corner rays point away from the rectified image plane, or rectified images over
-    ``max_growth`` times a frame) it holds what the view sees within ``MAX_RAY_DEG`` of the
-    rectified axis, cropped to the span of the pair's shared sparse points ``xyz`` (with a
-    margin of ``margin`` times that span): the part both views see. ``ok`` is False, with
-    ``why``, where even that leaves nothing or too large an image.
+    Each rectified image holds its whole view, in the rows the other view also spans. Where
+    that cannot be (a wide-angle view whose corner rays point away from the rectified image
+    plane, or rectified images over ``max_growth`` times a frame) it holds what the view sees
+    within ``MAX_RAY_DEG`` of the rectified axis, cropped to the span of the pair's shared
+    sparse points ``xyz`` (with a margin of ``margin`` times that span): the part both views
+    see. ``ok`` is False, with ``why``, where even that leaves nothing or too large an image.
     """
 
     MAX_RAY_DEG = 75.0
@@ -57,10 +57,15 @@ class Rectified:
             self._fail(f"rectified images would be {self._growth():.1f} x a frame")
 
     def _frame(self, bounds_a, bounds_b) -> None:
-        """Principal points and sizes of the rectified images of the two views' boxes."""
+        """Principal points and sizes of the rectified images of the two views' boxes, cut to
+        the rows both boxes span: a row only one view sees has no match, and SGM's cost grows
+        with the rows (a sixth of them on the bench clip's pairs)."""
         (lo_a, hi_a), (lo_b, hi_b) = bounds_a, bounds_b
-        self.cy = -min(lo_a[1], lo_b[1])
-        height = max(hi_a[1], hi_b[1]) + self.cy
+        self.cy = -max(lo_a[1], lo_b[1])
+        height = min(hi_a[1], hi_b[1]) + self.cy
+        if height < 8:
+            self._fail("the two views share no rectified rows")
+            return
         self.cx = {"a": -lo_a[0], "b": -lo_b[0]}
         self.size = {
             "a": (int(np.ceil(hi_a[0] - lo_a[0])) + 1, int(np.ceil(height)) + 1),
