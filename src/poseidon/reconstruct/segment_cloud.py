@@ -22,6 +22,8 @@ from scipy.spatial import cKDTree
 from poseidon.core.config import merge_conf
 from poseidon.core.io import read_json, upstream_status, write_json
 from poseidon.core.ply import read_ply, write_ply
+from poseidon.geometry.camera import project_rows
+from poseidon.geometry.transforms import invert
 
 default_conf = {
     "min_ratio": 0.5,
@@ -49,17 +51,8 @@ class View:
         return np.column_stack([u, v]), z
 
     def _rows(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Pixel columns u, rows v and depths z of world points given as rows (3, N).
-
-        Nine scaled row sums: a third of the time of an (N, 3) einsum on a million points
-        (BLAS threads on a 3-wide product crawl on a busy shared CPU), the same numbers."""
-        R, c = self.T_cam2world[:3, :3], self.T_cam2world[:3, 3]
-        d = [rows[j] - c[j] for j in range(3)]
-        x, y, z = (d[0] * R[0, k] + d[1] * R[1, k] + d[2] * R[2, k] for k in range(3))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            u = x / z * self.K[0, 0] + self.K[0, 2]
-            v = y / z * self.K[1, 1] + self.K[1, 2]
-        return u, v, z
+        """Pixel columns u, rows v and depths z of world points given as rows (3, N)."""
+        return project_rows(rows, invert(self.T_cam2world), self.K)
 
     def pixels(self, rows: np.ndarray):
         """Nearest pixel (column, row), depth, and whether the point is in front and inside,

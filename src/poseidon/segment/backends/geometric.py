@@ -60,16 +60,10 @@ def view_centre(points: np.ndarray, cams: list[dict], window: float) -> tuple[np
     diagonal) of the image centre; then the median over cameras. Unlike intersecting the
     optical axes, this needs no convergent views.
     """
-    # Coordinates as rows: each camera's transform is then nine scaled row sums, about a third
-    # of the time of an (N, 3) product and its pixel arithmetic, for 300 000 points x 40 frames.
-    X, Y, Z = np.ascontiguousarray(np.asarray(points, dtype=float).T)
+    rows = np.ascontiguousarray(np.asarray(points, dtype=float).T)
     targets, dists = [], []
     for cam in cams:
-        (r0, r1, r2), t, K = cam["T_world2cam"][:3, :3], cam["T_world2cam"][:3, 3], cam["K"]
-        z = r2[0] * X + r2[1] * Y + r2[2] * Z + t[2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            du = (r0[0] * X + r0[1] * Y + r0[2] * Z + t[0]) / z * K[0, 0] + K[0, 2]
-            dv = (r1[0] * X + r1[1] * Y + r1[2] * Z + t[1]) / z * K[1, 1] + K[1, 2]
+        du, dv, z = camera.project_rows(rows, cam["T_world2cam"], cam["K"])
         du -= cam["width"] / 2.0
         dv -= cam["height"] / 2.0
         radius = window * np.hypot(cam["width"], cam["height"])
