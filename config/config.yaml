@@ -330,6 +330,12 @@ refine_pose:
   # away. 0: every start runs its own ICP.
   icp_group_m: 0.05
   icp_group_deg: 5.0
+  # The leaders first run icp_probe_rounds rounds on icp_probe_points cloud points; those that
+  # then lie within a tenth of icp_group_m / icp_group_deg of each other finish as one, on the
+  # whole cloud, for the remaining rounds. On the 1280x720 barrel clip 36 leaders became 8
+  # (ICP 6.8 -> 2.3 s) for a final pose 0.3 mm away. 0: no probe.
+  icp_probe_points: 1000
+  icp_probe_rounds: 5
   # RANSAC inlier threshold of the rotation averaging (rad).
   rotation_threshold_rad: 0.2
   # Random seed (CAD sampling, cloud thinning).

@@ -261,39 +261,69 @@ def test_icp_keeps_the_basin_that_explains_the_cloud():
     assert abs(depth(T_all) - 0.49) > 0.25
 
 
-def test_grouped_starts_share_an_icp_and_keep_the_right_basin():
-    """The half-buried upright drum again, from 60 starts: 48 tilted ones (62-72 deg, the
-    lying basin) and 12 upright ones (20-30 deg), 3 cm apart. Starts within 5 cm and 5 deg
-    share their leader's ICP: far fewer ICP runs, the same basin kept, the same depth and
-    pose within 3 mm of running ICP from every start."""
+def upright_drum_starts(n: int):
+    """The half-buried upright drum (0.49 m buried) seen from one side, and ``n`` starts 3 cm
+    apart: four in five tilted 62-72 deg (ICP takes them to the lying basin), one in five
+    20-30 deg (the upright basin)."""
     mesh, samples, normals = drum()
     rng = np.random.default_rng(1)
-    T_true = make_T(np.eye(3), [0, 0, 0.045])  # 0.49 m buried
+    T_true = make_T(np.eye(3), [0, 0, 0.045])
     view = np.array([1.0, 0.3, 0.8]) / np.linalg.norm([1.0, 0.3, 0.8])
     cloud = seen_cloud(mesh, T_true, lambda P, N, _: (P[:, 2] > 0) & (N @ view > 0.05), rng)
     cloud = cloud[rng.choice(len(cloud), 5000, replace=False)]
     starts = []
-    for k in range(60):
+    for k in range(n):
         ax = np.array([1.0, 0, 0]) + rng.normal(scale=0.05, size=3)
         ax[2] = 0
         tilt = rng.uniform(62, 72) if k % 5 else rng.uniform(20, 30)
         R = Rotation.from_rotvec(np.radians(tilt) * ax / np.linalg.norm(ax)).as_matrix()
         starts.append(make_T(R, T_true[:3, 3] + rng.normal(scale=0.03, size=3)))
-    starts = np.array(starts)
-    conf = {**ICP_CONF, "icp_group_m": 0.05, "icp_group_deg": 5.0}
-    every = refine_poses(starts, samples, normals, cloud, BARREL_AXIS, ICP_CONF)
-    grouped = refine_poses(starts, samples, normals, cloud, BARREL_AXIS, conf, aligned=starts)
-    assert every.runs == 60 and grouped.runs <= 30
-    np.testing.assert_array_equal(grouped.kept, every.kept)
-    assert every.kept.sum() >= 6
+    return mesh, samples, normals, cloud, np.array(starts)
+
+
+def upright(poses: np.ndarray) -> np.ndarray:
+    """Drum poses turned by symmetry towards the upright one (what refine_pose aligns to)."""
+    return align_poses(poses, np.eye(3), BARREL_SYMS)
+
+
+def assert_same_fit(a, b, mesh, tol_m=0.003):
+    """Both results keep the same starts, a depth of 0.49 m and kept poses within ``tol_m``."""
+    np.testing.assert_array_equal(a.kept, b.kept)
+    assert a.kept.sum() >= 6
     verts = np.asarray(mesh.vertices)
     depth = lambda T: -float(apply(T, verts)[:, 2].min())  # noqa: E731
-    T_every, _, _ = average_poses(every.poses[every.kept], BARREL_SYMS, 0.2)
-    T_grouped, _, _ = average_poses(grouped.poses[grouped.kept], BARREL_SYMS, 0.2)
-    assert depth(T_every) == pytest.approx(0.49, abs=0.01)
-    assert abs(depth(T_grouped) - depth(T_every)) < 0.003
-    T_grouped = align_poses(T_grouped[None], T_every[:3, :3], BARREL_SYMS)[0]
-    assert np.abs(apply(T_grouped, verts) - apply(T_every, verts)).max() < 0.003
+    T_a, _, _ = average_poses(a.poses[a.kept], BARREL_SYMS, 0.2)
+    T_b, _, _ = average_poses(b.poses[b.kept], BARREL_SYMS, 0.2)
+    assert depth(T_a) == pytest.approx(0.49, abs=0.01)
+    assert abs(depth(T_b) - depth(T_a)) < tol_m
+    T_b = align_poses(T_b[None], T_a[:3, :3], BARREL_SYMS)[0]
+    assert np.abs(apply(T_b, verts) - apply(T_a, verts)).max() < tol_m
+
+
+def test_grouped_starts_share_an_icp_and_keep_the_right_basin():
+    """From 60 starts of the upright drum, starts within 5 cm and 5 deg share their leader's
+    ICP: far fewer ICP runs, the same basin kept, the same depth and pose within 3 mm of
+    running ICP from every start."""
+    mesh, samples, normals, cloud, starts = upright_drum_starts(60)
+    conf = {**ICP_CONF, "icp_group_m": 0.05, "icp_group_deg": 5.0}
+    every = refine_poses(starts, samples, normals, cloud, BARREL_AXIS, ICP_CONF)
+    grouped = refine_poses(starts, samples, normals, cloud, BARREL_AXIS, conf, upright)
+    assert every.runs == 60 and grouped.runs <= 30
+    assert_same_fit(every, grouped, mesh)
+
+
+def test_probed_leaders_that_meet_finish_as_one_in_their_own_basin():
+    """The leaders of the 60 upright-drum starts probe 1000 of the 5000 cloud points for 5
+    rounds: the lying and upright basins stay apart (the same starts kept), fewer leaders go
+    on to the whole cloud, and the kept pose is within 3 mm of the unprobed one."""
+    mesh, samples, normals, cloud, starts = upright_drum_starts(60)
+    conf = {**ICP_CONF, "icp_group_m": 0.05, "icp_group_deg": 5.0}
+    grouped = refine_poses(starts, samples, normals, cloud, BARREL_AXIS, conf, upright)
+    conf_probe = {**conf, "icp_probe_points": 1000, "icp_probe_rounds": 5}
+    probed = refine_poses(starts, samples, normals, cloud, BARREL_AXIS, conf_probe, upright)
+    assert probed.probe_runs == grouped.runs
+    assert probed.runs <= 0.7 * grouped.runs  # 16 of 25: the lying basin's slide is free
+    assert_same_fit(grouped, probed, mesh)
 
 
 def test_group_starts_joins_only_within_both_tolerances():

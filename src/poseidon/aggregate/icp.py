@@ -14,6 +14,7 @@ and :func:`lock_axial` undoes ICP's motion along the axis where they are missing
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -145,7 +146,8 @@ def group_starts(
 @dataclass
 class Refined:
     """ICP results of many starting poses: poses (N, 4, 4), each one's :func:`fit_cost`,
-    the axial shift undone (m, 0 where the cloud supported it) and which are kept."""
+    the axial shift undone (m, 0 where the cloud supported it) and which are kept; ``runs``
+    full-cloud ICPs were made, after ``probe_runs`` on a thinned cloud."""
 
     poses: np.ndarray
     costs: np.ndarray
@@ -153,6 +155,35 @@ class Refined:
     kept: np.ndarray
     rmse: np.ndarray
     runs: int = 0
+    probe_runs: int = 0
+
+
+def _probe(
+    starts: np.ndarray,
+    align: Callable[[np.ndarray], np.ndarray],
+    cad_samples: np.ndarray,
+    cloud_world: np.ndarray,
+    conf: dict,
+    tol_m: float,
+    tol_rad: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The first ``icp_probe_rounds`` rounds of every start on ``icp_probe_points`` cloud
+    points, the results regrouped at a tenth of the start tolerances: starts that fell into
+    the same place go on as one (compared after ``align``: ICP spins a symmetric object freely
+    about its axis). Returns the probed poses, the new leaders (indices into ``starts``) and
+    each start's new group."""
+    rng = np.random.default_rng(conf.get("seed", 0))
+    sub = cloud_world[rng.choice(len(cloud_world), conf["icp_probe_points"], replace=False)]
+    probed = np.array(
+        [
+            trimmed_icp(
+                T, cad_samples, sub, conf["icp_t_std"], conf["icp_probe_rounds"]
+            ).T_obj2world
+            for T in starts
+        ]
+    )
+    leaders, group = group_starts(align(probed), tol_m / 10.0, tol_rad / 10.0)
+    return probed, leaders, group
 
 
 def refine_poses(
@@ -162,7 +193,7 @@ def refine_poses(
     cloud_world: np.ndarray,
     axes: list[dict],
     conf: dict,
-    aligned: np.ndarray | None = None,
+    align: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> Refined:
     """:func:`trimmed_icp` from every pose, axial motion checked, results compared.
 
@@ -171,18 +202,36 @@ def refine_poses(
     result's motion along it is undone (:func:`lock_axial`). Results whose
     :func:`fit_cost` (cap ``icp_cost_tau_m``) is within ``1 + icp_cost_margin`` of the best
     are kept: those in the basin that explains the cloud, whichever basin most starts fell in.
-    With ``aligned`` (the poses turned by symmetry towards one rotation) and ``icp_group_m``,
+    With ``align`` (turns poses by symmetry towards one rotation) and ``icp_group_m``,
     ``icp_group_deg`` in ``conf``, starts that close share the ICP of their group's leader
-    (:func:`group_starts`) and take its result.
+    (:func:`group_starts`) and take its result. With ``icp_probe_points`` and
+    ``icp_probe_rounds`` too, the leaders first run that many rounds on that many cloud points
+    and are regrouped (:func:`_probe`); the new leaders finish on the whole cloud.
     """
     poses = np.asarray(poses, dtype=float)
     leaders, group = np.arange(len(poses)), np.arange(len(poses))
     tol_m, tol_deg = conf.get("icp_group_m", 0.0), conf.get("icp_group_deg", 0.0)
-    if aligned is not None and tol_m > 0 and tol_deg > 0:
-        leaders, group = group_starts(aligned, tol_m, np.deg2rad(tol_deg))
+    grouped = align is not None and tol_m > 0 and tol_deg > 0
+    if grouped:
+        leaders, group = group_starts(align(poses), tol_m, np.deg2rad(tol_deg))
+    begin, rounds, probe_runs = poses[leaders], conf["icp_rounds"], 0
+    n_probe, probe_rounds = conf.get("icp_probe_points", 0), conf.get("icp_probe_rounds", 0)
+    if grouped and 0 < n_probe < len(cloud_world) and 0 < probe_rounds < rounds:
+        probed, sub_leaders, sub_group = _probe(
+            poses[leaders],
+            align,
+            cad_samples,
+            cloud_world,
+            conf,
+            tol_m,
+            np.deg2rad(tol_deg),
+        )
+        probe_runs = len(leaders)
+        leaders, group = leaders[sub_leaders], sub_group[group]
+        begin, rounds = probed[sub_leaders], rounds - probe_rounds
     out, costs, undone, rmse = [], [], [], []
-    for T in poses[leaders]:
-        r = trimmed_icp(T, cad_samples, cloud_world, conf["icp_t_std"], conf["icp_rounds"])
+    for T0, T in zip(begin, poses[leaders], strict=True):
+        r = trimmed_icp(T0, cad_samples, cloud_world, conf["icp_t_std"], rounds)
         T_r, shift = r.T_obj2world, 0.0
         for sym in axes:
             support = axial_support(
@@ -204,4 +253,5 @@ def refine_poses(
         kept,
         np.asarray(rmse)[group],
         len(leaders),
+        probe_runs,
     )

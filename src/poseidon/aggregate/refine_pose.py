@@ -35,6 +35,8 @@ default_conf = {
     "icp_axial_tol_m": 0.02,
     "icp_group_m": 0.05,
     "icp_group_deg": 5.0,
+    "icp_probe_points": 1000,
+    "icp_probe_rounds": 5,
     "rotation_threshold_rad": 0.2,
     "seed": 0,
 }
@@ -59,7 +61,8 @@ def _icp(
     """ICP of ``poses`` against the scaled object cloud; None (the reason in ``result``)
     where the cloud is too small. With ``icp_group_m`` and ``icp_group_deg`` set, starts
     within those of each other (aligned by symmetry to ``R_ref``) share one ICP, whose result
-    each of them takes (:func:`poseidon.aggregate.icp.group_starts`)."""
+    each of them takes (:func:`poseidon.aggregate.icp.group_starts`); with ``icp_probe_points``
+    and ``icp_probe_rounds`` the leaders first probe a thinned cloud and are regrouped."""
     cloud = read_points(Path(scaled_dir) / "cloud_object.ply")
     if len(cloud) < conf["min_cloud_points"]:
         result["icp_skipped"] = f"object cloud has {len(cloud)} points"
@@ -68,9 +71,13 @@ def _icp(
     mesh = cad.load_mesh()
     samples, faces = trimesh.sample.sample_surface(mesh, conf["icp_samples"], seed=conf["seed"])
     axes = cad.symmetries.get("symmetries_continuous", [])
-    aligned = align_poses(poses, R_ref, cad.symmetries)
-    refined = refine_poses(poses, samples, mesh.face_normals[faces], cloud, axes, conf, aligned)
+
+    def align(P: np.ndarray) -> np.ndarray:
+        return align_poses(P, R_ref, cad.symmetries)
+
+    refined = refine_poses(poses, samples, mesh.face_normals[faces], cloud, axes, conf, align)
     result["icp_runs"] = refined.runs
+    result["icp_probe_runs"] = refined.probe_runs
     return refined
 
 

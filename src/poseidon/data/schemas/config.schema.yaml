@@ -186,6 +186,8 @@ properties:
       icp_axial_tol_m: {type: number, exclusiveMinimum: 0}
       icp_group_m: {type: number, minimum: 0}
       icp_group_deg: {type: number, minimum: 0}
+      icp_probe_points: {type: integer, minimum: 0}
+      icp_probe_rounds: {type: integer, minimum: 0}
       rotation_threshold_rad: {type: number, exclusiveMinimum: 0}
       seed: {type: integer}
     additionalProperties: false
