@@ -9,6 +9,7 @@ from scipy.spatial.transform import Rotation
 
 from poseidon.aggregate.confidence import predicted_error, score, terms
 from poseidon.aggregate.evidence import (
+    cloud_size_ratio,
     cloud_support,
     floor_coverage,
     frame_bootstrap,
@@ -28,6 +29,7 @@ EVIDENCE = {
     "cad_seen_fraction": 0.5,
     "rotation_inlier_fraction": 0.4,
     "scale_inlier_fraction": 0.3,
+    "cloud_size_ratio": 0.88,
 }
 WEIGHTS = {
     "depth_spread": 0.5,
@@ -48,6 +50,7 @@ def test_terms_read_the_evidence():
     assert t["floor_gap"] == pytest.approx(0.25)
     assert t["cloud_unexplained"] == pytest.approx(0.4)
     assert t["scale_outliers"] == pytest.approx(0.7)
+    assert t["size_mismatch"] == pytest.approx(0.12)  # too small or too big alike
     assert terms({**EVIDENCE, "scale_depth_sigma_m": None})["scale_depth_sigma"] is None
     assert terms({k: v for k, v in EVIDENCE.items() if k != "floor_coverage"})["floor_gap"] is None
 
@@ -145,3 +148,29 @@ def test_cloud_support_of_a_half_seen_and_a_misplaced_cylinder():
     assert moved["cloud_fit_fraction"] < 0.5 and moved["cad_seen_fraction"] < 0.3
     empty = cloud_support(surface, T, np.zeros((0, 3)), np.eye(4), 0.02)
     assert empty["cloud_fit_rmse_m"] is None and empty["cad_seen_fraction"] == 0.0
+
+
+@pytest.mark.parametrize("k", [0.85, 1.0, 1.12])
+def test_cloud_size_ratio_reads_a_wrong_scale_off_a_half_buried_drum(k):
+    """A drum lying half buried, its cloud seen from one side (5 mm noise, 5 % stray floor
+    points) in a world scaled by k (the scale stage's error), the pose 1 cm and 2 deg off
+    where rigid ICP left it: the CAD's best similarity onto the cloud has the size k, within
+    2 % (the noise is 1.3 % of the radius)."""
+    mesh = trimesh.creation.cylinder(radius=0.38, height=1.07, sections=64)
+    surface, _ = trimesh.sample.sample_surface(mesh, 3000, seed=0)
+    rng = np.random.default_rng(4)
+    T_true = make_T(Rotation.from_euler("y", 90, degrees=True).as_matrix(), [0.4, -0.2, 0.1])
+    pts, faces = trimesh.sample.sample_surface(mesh, 20000, seed=2)
+    P, N = apply(T_true, pts), mesh.face_normals[faces] @ T_true[:3, :3].T
+    seen = P[(P[:, 2] > 0) & (N @ np.array([0.3, 0.5, 0.8]) > 0.1)]
+    n_stray = len(seen) * 5 // 95  # floor left in the object cloud, up to 1 m around it
+    stray = np.column_stack(
+        [rng.uniform([-0.6, -1.2], [1.4, 0.8], (n_stray, 2)), rng.normal(0, 0.01, n_stray)]
+    )
+    cloud = k * np.vstack([seen, stray]) + rng.normal(scale=0.005, size=(len(seen) + len(stray), 3))
+    T_icp = make_T(
+        Rotation.from_euler("xyz", [2, -1, 1], degrees=True).as_matrix() @ T_true[:3, :3],
+        k * T_true[:3, 3] + [0.01, 0.0, -0.005],
+    )
+    assert cloud_size_ratio(surface, T_icp, cloud) == pytest.approx(k, abs=0.02)
+    assert cloud_size_ratio(surface, T_icp, cloud[:40]) is None

@@ -122,7 +122,7 @@ EVIDENCE_KEYS = {
     "icp_depth_change_m", "scale_inlier_fraction", "scale_residual_median_m", "scale_rel_std",
     "scale_depth_sigma_m", "rotation_inlier_fraction", "rotation_spread_rad", "camera_height_m",
     "floor_coverage", "cad_seen_fraction", "cloud_fit_fraction", "cloud_fit_rmse_m",
-    "silhouette_fit_median", "frames_registered_fraction", "plane_rmse_m",
+    "cloud_size_ratio", "silhouette_fit_median", "frames_registered_fraction", "plane_rmse_m",
     "plane_inlier_fraction",
 }  # fmt: skip
 
@@ -145,6 +145,7 @@ def test_burial_json_holds_evidence_interval_and_flag(dive):
     assert e["floor_coverage"] == 1.0 and e["cloud_fit_fraction"] > 0.95
     assert e["n_inlier_frames"] == 6 and e["depth_spread_m"] < 0.03
     assert e["camera_height_m"] == pytest.approx(1.8, abs=0.02)  # views() puts them at 1.8 m
+    assert e["cloud_size_ratio"] == pytest.approx(1.0, abs=0.02)  # the true scale
     lo, hi = b["burial_depth_interval_m"]
     assert lo < b["burial_depth_m"] < hi and lo <= 0.25 <= hi and hi - lo < 0.3
     assert not b["low_confidence"] and 0.5 < b["confidence"] <= 1.0

@@ -2,10 +2,11 @@
 [0, 1] and a ``low_confidence`` flag (DESIGN.md, "Trust").
 
 The predicted error (m) is a weighted sum of non-negative terms, each a way the estimate fails
-(:mod:`poseidon.aggregate.evidence`): the hypotheses disagree on the depth, ICP moved the depth away
-from the monocular poses, the scale is loose, the floor is rough or seen on one side only, the
-posed CAD does not explain the cloud, few hypotheses agree. The weights and the threshold are
-fitted on synthetic dives against the true error by benchmarks/calibrate_confidence.py;
+(:mod:`poseidon.aggregate.evidence`): the hypotheses disagree on the depth, ICP moved the depth
+away from the monocular poses, the scale is loose, the floor is rough or seen on one side only,
+the posed CAD does not explain the cloud, the object in the cloud is not the CAD's size, few
+hypotheses agree. The weights and the threshold are fitted on synthetic dives against the
+true error by benchmarks/calibrate_confidence.py;
 config.yaml (burial.confidence) holds them. An object is flagged where the predicted error
 exceeds the threshold; the confidence ``1 / (1 + (e / threshold)^2)`` is 0.5 there.
 """
@@ -25,6 +26,7 @@ TERMS = {
     "cad_unseen": lambda e: 1.0 - e["cad_seen_fraction"],
     "rotation_outliers": lambda e: 1.0 - e["rotation_inlier_fraction"],
     "scale_outliers": lambda e: 1.0 - e["scale_inlier_fraction"],
+    "size_mismatch": lambda e: abs(e["cloud_size_ratio"] - 1.0),
 }
 """Each term from burial.json's ``evidence`` (meters, or a fraction in [0, 1])."""
 
@@ -39,13 +41,16 @@ CONFIDENCE_CONF = {
         "cad_unseen": 0.0,
         "rotation_outliers": 0.0,
         "scale_outliers": 0.1,
+        "size_mismatch": 0.4,
     },
     "threshold_m": 0.13,
 }
 """Priors of the calibration (benchmarks/calibrate_confidence.py shrinks its fit towards
 them): meters of error per meter of spread, ICP shift, scale or plane scatter; 5 cm for a
 floor seen on no side or a cloud the CAD does not explain at all, 10 cm for a scale fitted on
-none of the hypotheses. config.yaml holds the fitted values the workflow uses."""
+none of the hypotheses, 0.4 m per unit of size mismatch (a cloud 10 % too big for the CAD is a
+scale 10 % off, which moves the depth by 10 % of the object's visible height, 0.3-0.5 m).
+config.yaml holds the fitted values the workflow uses."""
 
 
 def terms(evidence: Mapping) -> dict:

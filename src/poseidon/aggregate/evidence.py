@@ -3,13 +3,15 @@
 Each measure looks at one way the estimate can fail: the frames' hypotheses disagree on the
 depth, ICP moved the object away from where the monocular poses put it, the floor around the
 object is sparse or rough, the scale is poorly pinned, or the posed CAD does not explain the
-object cloud. :mod:`poseidon.aggregate.confidence` turns them into a score and a flag. Pure numpy.
+object cloud, or the object in the cloud is not the CAD's size (the scale is wrong).
+:mod:`poseidon.aggregate.confidence` turns them into a score and a flag.
 """
 
 from __future__ import annotations
 
 import numpy as np
 from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
 
 from poseidon.aggregate.measures import burial_depth
 from poseidon.geometry.transforms import apply, invert
@@ -106,6 +108,45 @@ def cloud_support(
     }
 
 
+def cloud_size_ratio(
+    surface_obj: np.ndarray,
+    T_obj2world: np.ndarray,
+    cloud: np.ndarray,
+    rounds: int = 20,
+    t_std: float = 2.0,
+    max_points: int = 5000,
+    seed: int = 0,
+) -> float | None:
+    """The object's size in the scaled cloud over its CAD size: the similarity (rotation,
+    translation and scale) that best puts the posed CAD surface samples on the cloud points,
+    from the final pose. Each round pairs every cloud point with its nearest posed sample,
+    drops pairs farther than ``t_std`` standard deviations above the mean distance, and
+    solves the similarity in closed form (scipy's ``align_vectors``, then Umeyama's scale).
+
+    The CAD is metric, so where the scale stage got the scale wrong the object cloud is too
+    big or too small for it, by about that error. The CAD, not the noisy cloud, is the side
+    that is scaled: scaling the cloud onto the CAD shrinks it round after round (its noise
+    pulls the least-squares scale down). The cloud is thinned to ``max_points`` (seeded);
+    None where it has fewer than 50 points.
+    """
+    cloud = np.asarray(cloud, dtype=float)
+    if len(cloud) < 50:
+        return None
+    if len(cloud) > max_points:
+        cloud = cloud[np.random.default_rng(seed).choice(len(cloud), max_points, replace=False)]
+    posed = apply(T_obj2world, surface_obj)
+    s, R, t = 1.0, np.eye(3), np.zeros(3)
+    for _ in range(rounds):
+        d, idx = cKDTree(s * posed @ R.T + t).query(cloud)
+        keep = d <= d.mean() + t_std * d.std()
+        a, b = posed[idx[keep]], cloud[keep]
+        a_c, b_c = a - a.mean(axis=0), b - b.mean(axis=0)
+        R = Rotation.align_vectors(b_c, a_c)[0].as_matrix()
+        s = float(np.sum(b_c * (a_c @ R.T)) / np.sum(a_c**2))
+        t = b.mean(axis=0) - s * R @ a.mean(axis=0)
+    return s
+
+
 def burial_evidence(
     mesh_vertices: np.ndarray,
     surface: np.ndarray,
@@ -159,5 +200,6 @@ def burial_evidence(
         "camera_height_m": camera_height,
         "floor_coverage": floor_coverage(floor_f, footprint + 0.05, conf["floor_radius_m"]),
         **cloud_support(surface, T_final, cloud_object, T_floor2world, conf["support_tol_m"]),
+        "cloud_size_ratio": cloud_size_ratio(surface, T_final, cloud_object, seed=conf["seed"]),
         "silhouette_fit_median": float(np.median(fits)) if fits else None,
     }

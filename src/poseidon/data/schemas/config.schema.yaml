@@ -218,6 +218,7 @@ properties:
               cad_unseen: {type: number, minimum: 0}
               rotation_outliers: {type: number, minimum: 0}
               scale_outliers: {type: number, minimum: 0}
+              size_mismatch: {type: number, minimum: 0}
             additionalProperties: false
           threshold_m: {type: number, exclusiveMinimum: 0}
         required: [weights, threshold_m]
