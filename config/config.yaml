@@ -386,6 +386,12 @@ burial:
       # hypotheses left out of the scale.
       rotation_outliers: 0.0
       scale_outliers: 0.089
+      # |object size in the cloud / CAD size - 1| (m per unit): a cloud 10 % too big for the
+      # CAD is a scale 10 % off, which moves the depth by 10 % of the object's visible height
+      # (0.3-0.5 m). Not fitted: its prior (a refit on hard seeds 5-6 and normal seeds 1, 2, 7,
+      # 9 raised the threshold past most bad objects of hard seeds 0-4, see
+      # benchmarks/figures/calibrate_confidence-refit-5fd3a0f.json).
+      size_mismatch: 0.4
     threshold_m: 0.107
   # Random seed of the plane RANSAC and the bootstrap.
   seed: 0
