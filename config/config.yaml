@@ -332,8 +332,9 @@ refine_pose:
   icp_group_deg: 5.0
   # The leaders first run icp_probe_rounds rounds on icp_probe_points cloud points; those that
   # then lie within a tenth of icp_group_m / icp_group_deg of each other finish as one, on the
-  # whole cloud, for the remaining rounds. On the 1280x720 barrel clip 36 leaders became 8
-  # (ICP 6.8 -> 2.3 s) for a final pose 0.3 mm away. 0: no probe.
+  # whole cloud, for the remaining rounds. On the 1280x720 barrel clip 36 full-cloud ICPs
+  # became 7 (refine_pose 9.8 -> 3.2 s) for a final pose 0.38 mm away. 0 (or icp_probe_rounds
+  # not below icp_rounds, or a cloud of no more than icp_probe_points): no probe.
   icp_probe_points: 1000
   icp_probe_rounds: 5
   # RANSAC inlier threshold of the rotation averaging (rad).
