@@ -1,9 +1,9 @@
 """A run killed in the middle of a stage resumes where it stopped.
 
 The integration clip runs once uninterrupted (conftest's ``integration``) and once killed
-while dense is running (SIGTERM to Snakemake, SIGKILL to the job), then restarted with
-``--rerun-incomplete``: the jobs that had finished must not run again, and the burial depth
-must be the uninterrupted run's (within 1 mm).
+while dense is running (the job frozen, SIGTERM to Snakemake, SIGKILL to the job), then
+restarted with ``--rerun-incomplete``: the jobs that had finished must not run again, and
+the burial depth must be the uninterrupted run's (within 1 mm).
 """
 
 from __future__ import annotations
@@ -29,26 +29,44 @@ def depth(out: Path) -> float:
     return doc["burial_depth_m"]
 
 
+def _jobs_running(proc: subprocess.Popen, script: str) -> list[psutil.Process]:
+    """Processes under Snakemake whose command line names ``script``."""
+    found = []
+    for child in psutil.Process(proc.pid).children(recursive=True):
+        try:
+            if any(script in part for part in child.cmdline()):
+                found.append(child)
+        except psutil.NoSuchProcess:
+            continue
+    return found
+
+
 def _kill_during(proc: subprocess.Popen, script: str, timeout: float = 900) -> None:
-    """SIGTERM to Snakemake while a job runs ``script``, then SIGKILL to that job."""
+    """Freeze the job running ``script`` once seen, SIGTERM Snakemake, then SIGKILL the job.
+
+    The job is stopped (SIGSTOP) the moment it is seen so that a stage shorter than the
+    signalling cannot finish first on a fast machine: the kill always lands mid-stage.
+    """
     deadline = time.monotonic() + timeout
-    job = None
-    while job is None and time.monotonic() < deadline and proc.poll() is None:
-        for child in psutil.Process(proc.pid).children(recursive=True):
+    jobs: list[psutil.Process] = []
+    while not jobs and time.monotonic() < deadline and proc.poll() is None:
+        jobs = _jobs_running(proc, script)
+        if not jobs:
+            time.sleep(0.02)
+    assert jobs, f"no {script} job was seen running"
+    for job in jobs:
+        for member in [job, *job.children(recursive=True)]:
             try:
-                if any(script in part for part in child.cmdline()):
-                    job = child
-                    break
+                member.suspend()
             except psutil.NoSuchProcess:
-                continue
-        time.sleep(0.2)
-    assert job is not None, f"no {script} job was seen running"
-    time.sleep(1.0)
+                pass
     proc.send_signal(signal.SIGTERM)
-    try:
-        job.kill()
-    except psutil.NoSuchProcess:
-        pass
+    for job in jobs:
+        for member in [*job.children(recursive=True), job]:
+            try:
+                member.kill()
+            except psutil.NoSuchProcess:
+                pass
     try:
         proc.wait(timeout=120)
     except subprocess.TimeoutExpired:
