@@ -381,6 +381,11 @@ burial:
       floor_gap: 0.097
       # Fraction of object-cloud points farther than support_tol_m from the posed CAD.
       cloud_unexplained: 0.042
+      # That fraction beyond one half, after ICP (0 without ICP) (m per unit): a right pose
+      # leaves 0.16-0.45 of the cloud unexplained on the synthetic dives, most poses more than
+      # 10 cm off 0.55-0.86 (ICP settled on part of the cloud or beside it). Its prior, 10 cm per
+      # tenth: not fitted.
+      cloud_mostly_unexplained: 1.0
       # Fraction of the posed CAD above the floor with no cloud point near it.
       cad_unseen: 0.0
       # Fractions of the scale inliers left out of the rotation average, and of the

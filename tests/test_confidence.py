@@ -5,8 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import trimesh
+import yaml
 from scipy.spatial.transform import Rotation
 
+from conftest import REPO
 from poseidon.aggregate.confidence import predicted_error, score, terms
 from poseidon.aggregate.evidence import (
     cloud_size_ratio,
@@ -51,6 +53,12 @@ def test_terms_read_the_evidence():
     assert t["cloud_unexplained"] == pytest.approx(0.4)
     assert t["scale_outliers"] == pytest.approx(0.7)
     assert t["size_mismatch"] == pytest.approx(0.12)  # too small or too big alike
+    assert t["cloud_mostly_unexplained"] is None  # whether ICP ran is not said
+    refined = terms({**EVIDENCE, "icp_refined": True, "cloud_fit_fraction": 0.3})
+    assert refined["cloud_mostly_unexplained"] == pytest.approx(0.2)
+    assert terms({**EVIDENCE, "icp_refined": True})["cloud_mostly_unexplained"] == 0.0
+    monocular = terms({**EVIDENCE, "icp_refined": False, "cloud_fit_fraction": 0.3})
+    assert monocular["cloud_mostly_unexplained"] == 0.0
     assert terms({**EVIDENCE, "scale_depth_sigma_m": None})["scale_depth_sigma"] is None
     assert terms({k: v for k, v in EVIDENCE.items() if k != "floor_coverage"})["floor_gap"] is None
 
@@ -174,3 +182,45 @@ def test_cloud_size_ratio_reads_a_wrong_scale_off_a_half_buried_drum(k):
     )
     assert cloud_size_ratio(surface, T_icp, cloud) == pytest.approx(k, abs=0.02)
     assert cloud_size_ratio(surface, T_icp, cloud[:40]) is None
+
+
+def test_an_icp_fit_beside_most_of_the_cloud_is_flagged_with_the_shipped_weights():
+    """A drum lying half buried, its cloud the upper surface seen (4 mm noise) plus the floor
+    the segmentation took in around it (30 % of the cloud, as on good synthetic objects).
+    ICP left on the right pose: the config's score stays below the threshold. ICP settled
+    0.3 m to the side and 5 cm low, on a rim of the cloud (every other term as clean as on the
+    right pose): flagged, by the share of the cloud it leaves unexplained alone."""
+    conf = yaml.safe_load((REPO / "config/config.yaml").read_text())["burial"]["confidence"]
+    mesh = trimesh.creation.cylinder(radius=0.3, height=1.0, sections=64)
+    surface, _ = trimesh.sample.sample_surface(mesh, 4000, seed=0)
+    rng = np.random.default_rng(5)
+    T_true = make_T(Rotation.from_euler("y", 90, degrees=True).as_matrix(), [0.0, 0.0, 0.0])
+    pts, faces = trimesh.sample.sample_surface(mesh, 12000, seed=1)
+    P, N = apply(T_true, pts), mesh.face_normals[faces] @ T_true[:3, :3].T
+    seen = P[(P[:, 2] > 0.02) & (N[:, 2] > 0.2)]
+    n_floor = len(seen) * 3 // 7
+    ring = rng.uniform(0.35, 0.7, n_floor) * rng.choice([-1, 1], n_floor)
+    floor = np.column_stack([rng.uniform(-0.6, 0.6, n_floor), ring, np.zeros(n_floor)])
+    cloud = np.vstack([seen, floor]) + rng.normal(scale=0.004, size=(len(seen) + n_floor, 3))
+    clean = {
+        "depth_spread_m": 0.002,
+        "icp_depth_change_m": 0.01,
+        "scale_depth_sigma_m": 0.002,
+        "plane_rmse_m": 0.005,
+        "floor_coverage": 1.0,
+        "cad_seen_fraction": 0.5,
+        "rotation_inlier_fraction": 0.8,
+        "scale_inlier_fraction": 0.8,
+        "cloud_size_ratio": 1.02,
+        "icp_refined": True,
+    }
+    right = {**clean, **cloud_support(surface, T_true, cloud, np.eye(4), 0.02)}
+    T_beside = make_T(T_true[:3, :3], [0.0, 0.3, -0.05])
+    beside = {**clean, **cloud_support(surface, T_beside, cloud, np.eye(4), 0.02)}
+    assert 0.25 < 1 - right["cloud_fit_fraction"] < 0.45
+    assert terms(right)["cloud_mostly_unexplained"] == 0.0
+    assert not score(right, conf)["low_confidence"]
+    assert terms(beside)["cloud_mostly_unexplained"] > 0.15
+    assert score(beside, conf)["low_confidence"]
+    without = {**conf, "weights": {**conf["weights"], "cloud_mostly_unexplained": 0.0}}
+    assert not score(beside, without)["low_confidence"]

@@ -119,11 +119,11 @@ def test_table_has_a_row_per_object_in_sheet_order(dive):
 
 EVIDENCE_KEYS = {
     "n_inlier_hypotheses", "n_inlier_frames", "depth_spread_m", "depth_bootstrap_std_m",
-    "icp_depth_change_m", "scale_inlier_fraction", "scale_residual_median_m", "scale_rel_std",
-    "scale_depth_sigma_m", "rotation_inlier_fraction", "rotation_spread_rad", "camera_height_m",
-    "floor_coverage", "cad_seen_fraction", "cloud_fit_fraction", "cloud_fit_rmse_m",
-    "cloud_size_ratio", "silhouette_fit_median", "frames_registered_fraction", "plane_rmse_m",
-    "plane_inlier_fraction",
+    "icp_depth_change_m", "icp_refined", "scale_inlier_fraction", "scale_residual_median_m",
+    "scale_rel_std", "scale_depth_sigma_m", "rotation_inlier_fraction", "rotation_spread_rad",
+    "camera_height_m", "floor_coverage", "cad_seen_fraction", "cloud_fit_fraction",
+    "cloud_fit_rmse_m", "cloud_size_ratio", "silhouette_fit_median", "frames_registered_fraction",
+    "plane_rmse_m", "plane_inlier_fraction",
 }  # fmt: skip
 
 

@@ -4,17 +4,32 @@
 The predicted error (m) is a weighted sum of non-negative terms, each a way the estimate fails
 (:mod:`poseidon.aggregate.evidence`): the hypotheses disagree on the depth, ICP moved the depth
 away from the monocular poses, the scale is loose, the floor is rough or seen on one side only,
-the posed CAD does not explain the cloud, the object in the cloud is not the CAD's size, few
-hypotheses agree. The weights and the threshold are fitted on synthetic dives against the
-true error by benchmarks/calibrate_confidence.py;
-config.yaml (burial.confidence) holds them. An object is flagged where the predicted error
-exceeds the threshold; the confidence ``1 / (1 + (e / threshold)^2)`` is 0.5 there.
+the posed CAD does not explain the cloud (or, after ICP, not even half of it), the object in
+the cloud is not the CAD's size, few hypotheses agree. The weights and the threshold are fitted
+on synthetic dives against the true error by benchmarks/calibrate_confidence.py; config.yaml
+(burial.confidence) holds them. An object is flagged where the predicted error exceeds the
+threshold; the confidence ``1 / (1 + (e / threshold)^2)`` is 0.5 there.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+
+UNEXPLAINED_KNEE = 0.5
+"""Share of the object cloud that ICP leaves unexplained beyond which the fit has failed: a
+right pose leaves the floor points the segmentation took in and the noise beyond
+``support_tol_m`` (0.16-0.45 of the cloud on most objects within 10 cm of the truth on the
+synthetic dives); more than half means the CAD settled on part of the cloud or beside it."""
+
+
+def _mostly_unexplained(e: Mapping) -> float:
+    """How far the cloud ICP left unexplained exceeds :data:`UNEXPLAINED_KNEE` (0 without
+    ICP: monocular poses are not fitted to the cloud, so their share says little)."""
+    if not e["icp_refined"]:
+        return 0.0
+    return max(1.0 - e["cloud_fit_fraction"] - UNEXPLAINED_KNEE, 0.0)
+
 
 TERMS = {
     "depth_spread": lambda e: e["depth_spread_m"],
@@ -23,6 +38,7 @@ TERMS = {
     "plane_rmse": lambda e: e["plane_rmse_m"],
     "floor_gap": lambda e: 1.0 - e["floor_coverage"],
     "cloud_unexplained": lambda e: 1.0 - e["cloud_fit_fraction"],
+    "cloud_mostly_unexplained": _mostly_unexplained,
     "cad_unseen": lambda e: 1.0 - e["cad_seen_fraction"],
     "rotation_outliers": lambda e: 1.0 - e["rotation_inlier_fraction"],
     "scale_outliers": lambda e: 1.0 - e["scale_inlier_fraction"],
@@ -38,6 +54,7 @@ CONFIDENCE_CONF = {
         "plane_rmse": 1.0,
         "floor_gap": 0.05,
         "cloud_unexplained": 0.05,
+        "cloud_mostly_unexplained": 1.0,
         "cad_unseen": 0.0,
         "rotation_outliers": 0.0,
         "scale_outliers": 0.1,
@@ -47,7 +64,9 @@ CONFIDENCE_CONF = {
 }
 """Priors of the calibration (benchmarks/calibrate_confidence.py shrinks its fit towards
 them): meters of error per meter of spread, ICP shift, scale or plane scatter; 5 cm for a
-floor seen on no side or a cloud the CAD does not explain at all, 10 cm for a scale fitted on
+floor seen on no side or a cloud the CAD does not explain at all, 10 cm of error per tenth of
+the cloud left unexplained by ICP beyond half of it (8 of the 10 objects more than 10 cm off
+after ICP on hard synthetic dives left 0.55-0.86 of it), 10 cm for a scale fitted on
 none of the hypotheses, 0.4 m per unit of size mismatch (a cloud 10 % too big for the CAD is a
 scale 10 % off, which moves the depth by 10 % of the object's visible height, 0.3-0.5 m).
 config.yaml holds the fitted values the workflow uses."""

@@ -191,6 +191,7 @@ def burial_evidence(
         "depth_spread_m": robust_std(depths),
         "depth_bootstrap_std_m": float(np.std(boot)),
         "icp_depth_change_m": depth - burial_depth(mesh_vertices, W2F @ T_mono),
+        "icp_refined": refined,
         "scale_inlier_fraction": scale.get("inlier_fraction"),
         "scale_residual_median_m": scale.get("residual_median_m"),
         "scale_rel_std": s_rel,

@@ -215,6 +215,7 @@ properties:
               plane_rmse: {type: number, minimum: 0}
               floor_gap: {type: number, minimum: 0}
               cloud_unexplained: {type: number, minimum: 0}
+              cloud_mostly_unexplained: {type: number, minimum: 0}
               cad_unseen: {type: number, minimum: 0}
               rotation_outliers: {type: number, minimum: 0}
               scale_outliers: {type: number, minimum: 0}
