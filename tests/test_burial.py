@@ -13,9 +13,11 @@ from poseidon.aggregate.burial import (
     floor_frame,
     object_in_floor,
     orient_towards,
+    size_correction,
 )
-from poseidon.aggregate.measures import axis_tilt, buried_volume_fraction
-from poseidon.geometry.transforms import make_T
+from poseidon.aggregate.evidence import cloud_similarity
+from poseidon.aggregate.measures import axis_tilt, buried_volume_fraction, sized_in_floor
+from poseidon.geometry.transforms import apply, invert, make_T
 
 
 def test_plane_fit_recovers_a_known_tilt():
@@ -80,3 +82,48 @@ def test_floor_frame_puts_the_anchor_on_the_plane():
     np.testing.assert_allclose(T[:3, 3], [0.3, -0.1, 0.2], atol=1e-9)
     np.testing.assert_allclose(T[:3, 2], [0, 0, 1], atol=1e-9)
     assert np.linalg.det(T[:3, :3]) == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("k", [0.9, 1.1])
+def test_a_drum_in_a_world_off_scale_is_measured_at_its_own_size(k):
+    """An upright drum (r 0.3 m, 1 m tall) buried 0.35 m under a tilted floor, in a world scaled by
+    k about an origin 3 m away (the scale stage's error): its cloud is the wall and cap a camera
+    above one side sees (3 mm noise) and floor strays (10 % of it, within 0.6 m of the wall).
+    Rigid ICP leaves the metric CAD with its cap on the cloud's cap, so its depth is off by (1 -
+    k) times the visible 0.65 m; measured on the CAD resized onto the cloud, in the floor frame
+    divided by the size ratio, the depth is within 1 cm of the truth."""
+    rng = np.random.default_rng(7)
+    mesh = trimesh.creation.cylinder(radius=0.3, height=1.0, sections=64)
+    surface, _ = trimesh.sample.sample_surface(mesh, 20000, seed=0)
+    T_floor = make_T(Rotation.from_euler("x", 10, degrees=True).as_matrix(), [2.0, 1.0, -3.0])
+    T_floor_k = make_T(T_floor[:3, :3], k * T_floor[:3, 3])
+    pts, faces = trimesh.sample.sample_surface(mesh, 20000, seed=1)
+    P = pts + [0.2, -0.1, 0.15]
+    N = mesh.face_normals[faces]
+    seen = P[(P[:, 2] > 0) & (N @ np.array([0.6, 0.0, 0.8]) > 0.1)]
+    n_stray = len(seen) // 9
+    ring = rng.uniform(0.32, 0.9, n_stray) * rng.choice([-1, 1], n_stray)
+    stray = np.column_stack([ring, rng.uniform(-0.9, 0.9, n_stray), np.zeros(n_stray)])
+    cloud_floor = np.vstack([seen, stray]) + rng.normal(scale=0.003, size=(len(seen) + n_stray, 3))
+    cloud = apply(T_floor_k, k * cloud_floor)
+    tip = Rotation.from_euler("xy", [1.0, -0.5], degrees=True).as_matrix()
+    T_rigid_floor = make_T(tip, [0.2 * k, -0.1 * k, 0.65 * k - 0.5])
+    T_rigid = T_floor_k @ T_rigid_floor
+    rigid = burial_measures(mesh, invert(T_floor_k) @ T_rigid)["burial_depth_m"]
+    assert abs(rigid - 0.35) > 0.05
+    similarity = cloud_similarity(surface, T_rigid, cloud)
+    assert similarity[0] == pytest.approx(k, abs=0.012)
+    sized = burial_measures(mesh, sized_in_floor(T_rigid, T_floor_k, *similarity))
+    assert sized["burial_depth_m"] == pytest.approx(0.35, abs=0.01)
+    assert sized["oriented_height_m"] == pytest.approx(1.0, abs=0.01)
+
+
+def test_size_correction_is_applied_only_to_a_plausible_fit_after_icp():
+    conf = {"size_correction": True, "size_correction_max": 0.5}
+    sim = (1.08, np.eye(3), np.zeros(3))
+    assert size_correction(sim, True, conf)["applied"]
+    assert "no ICP" in size_correction(sim, False, conf)["reason"]
+    assert "beyond" in size_correction((1.7, np.eye(3), np.zeros(3)), True, conf)["reason"]
+    assert "too few" in size_correction(None, True, conf)["reason"]
+    off = size_correction(sim, True, {**conf, "size_correction": False})
+    assert not off["applied"] and off["ratio"] == 1.08

@@ -11,7 +11,7 @@ from scipy.spatial.transform import Rotation
 from conftest import REPO
 from poseidon.aggregate.confidence import predicted_error, score, terms
 from poseidon.aggregate.evidence import (
-    cloud_size_ratio,
+    cloud_similarity,
     cloud_support,
     floor_coverage,
     frame_bootstrap,
@@ -165,7 +165,7 @@ def test_cloud_size_ratio_reads_a_wrong_scale_off_a_half_buried_drum(k):
     where rigid ICP left it: the CAD's best similarity onto the cloud has the size k, within
     2 % (the noise is 1.3 % of the radius)."""
     mesh = trimesh.creation.cylinder(radius=0.38, height=1.07, sections=64)
-    surface, _ = trimesh.sample.sample_surface(mesh, 3000, seed=0)
+    surface, _ = trimesh.sample.sample_surface(mesh, 20000, seed=0)
     rng = np.random.default_rng(4)
     T_true = make_T(Rotation.from_euler("y", 90, degrees=True).as_matrix(), [0.4, -0.2, 0.1])
     pts, faces = trimesh.sample.sample_surface(mesh, 20000, seed=2)
@@ -180,8 +180,8 @@ def test_cloud_size_ratio_reads_a_wrong_scale_off_a_half_buried_drum(k):
         Rotation.from_euler("xyz", [2, -1, 1], degrees=True).as_matrix() @ T_true[:3, :3],
         k * T_true[:3, 3] + [0.01, 0.0, -0.005],
     )
-    assert cloud_size_ratio(surface, T_icp, cloud) == pytest.approx(k, abs=0.02)
-    assert cloud_size_ratio(surface, T_icp, cloud[:40]) is None
+    assert cloud_similarity(surface, T_icp, cloud)[0] == pytest.approx(k, abs=0.02)
+    assert cloud_similarity(surface, T_icp, cloud[:40]) is None
 
 
 def test_an_icp_fit_beside_most_of_the_cloud_is_flagged_with_the_shipped_weights():

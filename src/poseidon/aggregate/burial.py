@@ -15,8 +15,14 @@ import numpy as np
 import trimesh
 
 from poseidon.aggregate.confidence import CONFIDENCE_CONF, score
-from poseidon.aggregate.evidence import burial_evidence
-from poseidon.aggregate.measures import burial_measures, object_in_floor
+from poseidon.aggregate.evidence import burial_evidence, cloud_similarity
+from poseidon.aggregate.measures import (
+    burial_depth,
+    burial_measures,
+    object_in_floor,
+    oriented_height,
+    sized_in_floor,
+)
 from poseidon.core.config import merge_conf
 from poseidon.core.io import read_json, upstream_status, write_json
 from poseidon.core.ply import read_points
@@ -31,6 +37,8 @@ default_conf = {
     "min_floor_points": 50,
     "min_frames": 3,
     "support_tol_m": 0.02,
+    "size_correction": True,
+    "size_correction_max": 0.5,
     "bootstrap": 200,
     "interval_z": 1.645,
     "confidence": CONFIDENCE_CONF,
@@ -49,6 +57,25 @@ def depth_sigma(bootstrap_std: float, predicted_error: float) -> float:
 def depth_interval(depth: float, sigma: float, z: float) -> list[float]:
     """``depth -+ z sigma``, the lower end no less than 0 (no object is buried less)."""
     return [max(0.0, depth - z * sigma), depth + z * sigma]
+
+
+def size_correction(similarity, refined: bool, conf: dict) -> dict:
+    """Whether the measures are read off the CAD resized to the cloud (``sized_in_floor``):
+    only after ICP (a monocular pose is not on the cloud, so the similarity would have to
+    find it first), with the correction switched on, and for a size ratio within
+    ``size_correction_max`` of 1 (beyond it the similarity has left the object)."""
+    k = None if similarity is None else similarity[0]
+    if not conf["size_correction"]:
+        reason = "switched off (burial.size_correction)"
+    elif not refined:
+        reason = "no ICP: the pose is not fitted to the cloud"
+    elif k is None:
+        reason = "too few object-cloud points"
+    elif abs(k - 1.0) > conf["size_correction_max"]:
+        reason = f"size ratio {k:.3f} beyond 1 -+ {conf['size_correction_max']}"
+    else:
+        reason = None
+    return {"applied": reason is None, "ratio": k, "reason": reason}
 
 
 def run(
@@ -96,25 +123,36 @@ def run(
             plane = orient_towards(plane, centres)
     if plane is not None:
         T_floor2world = floor_frame(plane, centre)
-        T_obj2floor = object_in_floor(T_obj2world, T_floor2world)
+        T_rigid = object_in_floor(T_obj2world, T_floor2world)
         mesh = cad.load_mesh()
-        measures = burial_measures(mesh, T_obj2floor)
-        result.update(measures)
+        verts = np.asarray(mesh.vertices)
+        rigid_depth = burial_depth(verts, T_rigid)
         plane_fraction = float(plane.inliers.mean())
         surface, _ = trimesh.sample.sample_surface(mesh, 3000, seed=conf["seed"])
+        cloud_object = read_points(f"{scaled_dir}/cloud_object.ply")
+        dense_surface, _ = trimesh.sample.sample_surface(mesh, 20000, seed=conf["seed"])
+        similarity = cloud_similarity(dense_surface, T_obj2world, cloud_object, seed=conf["seed"])
         evidence = burial_evidence(
-            np.asarray(mesh.vertices),
+            verts,
             surface,
             pose,
             sc,
             T_floor2world,
             near[plane.inliers],
-            read_points(f"{scaled_dir}/cloud_object.ply"),
+            cloud_object,
             centres,
-            measures["burial_depth_m"],
-            measures["oriented_height_m"],
+            rigid_depth,
+            oriented_height(verts, T_rigid),
+            None if similarity is None else similarity[0],
             conf,
         )
+        sizing = size_correction(similarity, evidence["icp_refined"], conf)
+        T_obj2floor = T_rigid
+        if sizing["applied"]:
+            T_obj2floor = sized_in_floor(T_obj2world, T_floor2world, *similarity)
+        measures = burial_measures(mesh, T_obj2floor)
+        result.update(measures)
+        sizing["burial_depth_rigid_m"] = rigid_depth
         evidence.update(
             frames_registered_fraction=n_reg / max(n_all, 1),
             plane_rmse_m=plane.rmse,
@@ -126,6 +164,7 @@ def run(
             {
                 "T_floor2world": T_floor2world,
                 "T_obj2floor": T_obj2floor,
+                "size_correction": sizing,
                 "plane": {
                     "normal": plane.normal,
                     "d": plane.d,

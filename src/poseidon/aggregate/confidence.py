@@ -58,7 +58,7 @@ CONFIDENCE_CONF = {
         "cad_unseen": 0.0,
         "rotation_outliers": 0.0,
         "scale_outliers": 0.1,
-        "size_mismatch": 0.4,
+        "size_mismatch": 0.1,
     },
     "threshold_m": 0.13,
 }
@@ -67,8 +67,9 @@ them): meters of error per meter of spread, ICP shift, scale or plane scatter; 5
 floor seen on no side or a cloud the CAD does not explain at all, 10 cm of error per tenth of
 the cloud left unexplained by ICP beyond half of it (8 of the 10 objects more than 10 cm off
 after ICP on hard synthetic dives left 0.55-0.86 of it), 10 cm for a scale fitted on
-none of the hypotheses, 0.4 m per unit of size mismatch (a cloud 10 % too big for the CAD is a
-scale 10 % off, which moves the depth by 10 % of the object's visible height, 0.3-0.5 m).
+none of the hypotheses, 0.1 m per unit of size mismatch (a cloud 10 % too big for the CAD is a
+scale 10 % off; the burial stage reads the depth at the object's own size, so what is left is
+the risk that the similarity slid, 1 cm per 10 %).
 config.yaml holds the fitted values the workflow uses."""
 
 

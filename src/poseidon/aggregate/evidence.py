@@ -108,26 +108,32 @@ def cloud_support(
     }
 
 
-def cloud_size_ratio(
+def cloud_similarity(
     surface_obj: np.ndarray,
     T_obj2world: np.ndarray,
     cloud: np.ndarray,
-    rounds: int = 20,
-    t_std: float = 2.0,
+    rounds: int = 300,
+    trim: float = 3.0,
     max_points: int = 5000,
     seed: int = 0,
-) -> float | None:
-    """The object's size in the scaled cloud over its CAD size: the similarity (rotation,
-    translation and scale) that best puts the posed CAD surface samples on the cloud points,
-    from the final pose. Each round pairs every cloud point with its nearest posed sample,
-    drops pairs farther than ``t_std`` standard deviations above the mean distance, and
-    solves the similarity in closed form (scipy's ``align_vectors``, then Umeyama's scale).
+    tol: float = 1e-6,
+) -> tuple[float, np.ndarray, np.ndarray] | None:
+    """The similarity ``x -> k R x + t`` (world to world) that best puts the posed CAD
+    surface samples on the cloud points, from the final pose: ``(k, R, t)``. Each round pairs
+    every cloud point with its nearest posed sample, keeps the pairs within ``trim`` robust
+    standard deviations (1.4826 MAD) of the median distance, and solves the similarity in
+    closed form (scipy's ``align_vectors``, then Umeyama's scale), until the scale and the
+    shift change by less than ``tol`` (at most ``rounds`` rounds).
 
-    The CAD is metric, so where the scale stage got the scale wrong the object cloud is too
-    big or too small for it, by about that error. The CAD, not the noisy cloud, is the side
-    that is scaled: scaling the cloud onto the CAD shrinks it round after round (its noise
-    pulls the least-squares scale down). The cloud is thinned to ``max_points`` (seeded);
-    None where it has fewer than 50 points.
+    ``k`` is the object's size in the scaled cloud over its CAD size: the CAD is metric, so
+    where the scale stage got the scale wrong the object cloud is too big or too small for
+    it, by that error. The CAD, not the noisy cloud, is the side that is scaled: scaling the
+    cloud onto the CAD shrinks it round after round (its noise pulls the least-squares scale
+    down). The trim is robust because the floor the segmentation leaves in the cloud widens
+    a mean-and-std cut until it keeps that floor, which then stretches the CAD over it. The
+    scale converges slowly (a one-sided view trades it against the shift): after 20 rounds a
+    10 % error shows as 7 %. Pass dense samples (their spacing biases ``k`` low). The cloud is
+    thinned to ``max_points`` (seeded); None where it has fewer than 50 points.
     """
     cloud = np.asarray(cloud, dtype=float)
     if len(cloud) < 50:
@@ -135,16 +141,23 @@ def cloud_size_ratio(
     if len(cloud) > max_points:
         cloud = cloud[np.random.default_rng(seed).choice(len(cloud), max_points, replace=False)]
     posed = apply(T_obj2world, surface_obj)
+    tree = cKDTree(posed)
     s, R, t = 1.0, np.eye(3), np.zeros(3)
     for _ in range(rounds):
-        d, idx = cKDTree(s * posed @ R.T + t).query(cloud)
-        keep = d <= d.mean() + t_std * d.std()
+        # the cloud taken back through the similarity meets the posed CAD's fixed tree
+        d, idx = tree.query((cloud - t) @ R / s)
+        med = np.median(d)
+        keep = d <= med + trim * 1.4826 * np.median(np.abs(d - med))
         a, b = posed[idx[keep]], cloud[keep]
         a_c, b_c = a - a.mean(axis=0), b - b.mean(axis=0)
         R = Rotation.align_vectors(b_c, a_c)[0].as_matrix()
-        s = float(np.sum(b_c * (a_c @ R.T)) / np.sum(a_c**2))
-        t = b.mean(axis=0) - s * R @ a.mean(axis=0)
-    return s
+        s_new = float(np.sum(b_c * (a_c @ R.T)) / np.sum(a_c**2))
+        t_new = b.mean(axis=0) - s_new * R @ a.mean(axis=0)
+        done = abs(s_new - s) < tol * s and np.linalg.norm(t_new - t) < tol
+        s, t = s_new, t_new
+        if done:
+            break
+    return s, R, t
 
 
 def burial_evidence(
@@ -158,13 +171,15 @@ def burial_evidence(
     camera_centres: np.ndarray,
     depth: float,
     height: float,
+    size_ratio: float | None,
     conf: dict,
 ) -> dict:
     """The evidence of one object (see docs/CONTRACTS.md, burial.json ``evidence``).
 
     ``pose``/``scale``: pose.json and scale.json; ``surface``: CAD surface samples (object
-    frame); clouds and cameras in the scaled world (m); ``depth``/``height``: the estimate's
-    burial depth and oriented height. ``conf``: ``floor_radius_m``, ``support_tol_m``,
+    frame); clouds and cameras in the scaled world (m); ``depth``/``height``: the burial depth
+    and oriented height of the posed CAD (before any size correction); ``size_ratio``: the
+    ``k`` of :func:`cloud_similarity`. ``conf``: ``floor_radius_m``, ``support_tol_m``,
     ``bootstrap``, ``seed``. Also returns the frame-bootstrap std of the depth, used for the
     interval.
     """
@@ -201,6 +216,6 @@ def burial_evidence(
         "camera_height_m": camera_height,
         "floor_coverage": floor_coverage(floor_f, footprint + 0.05, conf["floor_radius_m"]),
         **cloud_support(surface, T_final, cloud_object, T_floor2world, conf["support_tol_m"]),
-        "cloud_size_ratio": cloud_size_ratio(surface, T_final, cloud_object, seed=conf["seed"]),
+        "cloud_size_ratio": size_ratio,
         "silhouette_fit_median": float(np.median(fits)) if fits else None,
     }

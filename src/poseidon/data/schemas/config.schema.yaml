@@ -202,6 +202,8 @@ properties:
       min_frames: {type: integer, minimum: 1}
       support_tol_m: {type: number, exclusiveMinimum: 0}
       bootstrap: {type: integer, minimum: 10}
+      size_correction: {type: boolean}
+      size_correction_max: {type: number, exclusiveMinimum: 0}
       interval_z: {type: number, exclusiveMinimum: 0}
       confidence:
         type: object
