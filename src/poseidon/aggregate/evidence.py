@@ -146,8 +146,7 @@ def cloud_similarity(
     for _ in range(rounds):
         # the cloud taken back through the similarity meets the posed CAD's fixed tree
         d, idx = tree.query((cloud - t) @ R / s)
-        med = np.median(d)
-        keep = d <= med + trim * 1.4826 * np.median(np.abs(d - med))
+        keep = d <= np.median(d) + trim * robust_std(d)
         a, b = posed[idx[keep]], cloud[keep]
         a_c, b_c = a - a.mean(axis=0), b - b.mean(axis=0)
         R = Rotation.align_vectors(b_c, a_c)[0].as_matrix()
