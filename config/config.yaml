@@ -339,6 +339,22 @@ refine_pose:
   icp_probe_rounds: 5
   # RANSAC inlier threshold of the rotation averaging (rad).
   rotation_threshold_rad: 0.2
+  # Mean thickness (m) of the crust of sediment and marine growth on the objects: ICP and the
+  # size correction fit the CAD grown by it to the cloud (the burial measures stay the bare
+  # CAD's). The paper blames its underestimated depths on that extra volume. On the normal
+  # synthetic dives (crusts of 1-3 cm) the bare CAD showed 1-7 % larger in the cloud than its
+  # CAD at the true scale, and the rigid depths were all too shallow; grown by 1.5 cm the
+  # ratio there was 1.001 (std 0.014). 0: objects as clean as their CAD.
+  coat_m: 0.015
+  # Size correction: after ICP that CAD is fitted to the object cloud by a similarity (ratio
+  # k: the object's size in the cloud over its CAD's, off 1 by about the scale's error). The
+  # final poses are those of the resized CAD with the world divided by k (each camera's
+  # distance to the object in meters), and burial reads the depth off it, so a scale k times
+  # off no longer puts (1 - k) of the visible height into the depth. Not applied without
+  # ICP, or where k is more than size_correction_max from 1; size_samples CAD samples.
+  size_correction: true
+  size_correction_max: 0.5
+  size_samples: 20000
   # Random seed (CAD sampling, cloud thinning).
   seed: 0
 
@@ -357,14 +373,6 @@ burial:
   # Evidence (burial.json "evidence"): posed CAD and object cloud "see" each other within
   # this distance (m); frames resampled to measure the spread of the inlier hypotheses.
   support_tol_m: 0.02
-  # Size correction: after ICP the metric CAD is fitted to the object cloud by a similarity
-  # (evidence cloud_size_ratio: the object's size in the cloud over its CAD's) and the depth
-  # is read off that resized CAD in a floor frame divided by the ratio, so a scale that is
-  # k times off no longer puts (1 - k) of the visible height into the depth. On the normal
-  # synthetic dives (10 seeds x 2 objects) the mean burial error went from 2.8 to 1.4 cm.
-  # Not applied without ICP, or where the ratio is more than size_correction_max from 1.
-  size_correction: true
-  size_correction_max: 0.5
   bootstrap: 200
   # burial_depth_interval_m is the depth -+ interval_z sigma (1.645: 90 %), sigma from that
   # spread and the predicted error below.

@@ -21,7 +21,7 @@ from poseidon.inputs.cad import load_registry
 BY_OBJECT = ("burial", "masks", "hypotheses", "cameras")
 """The stage files dive_table reads of each object, as lists in the objects' order."""
 
-REFINE = {"icp_samples": 500, "icp_rounds": 2}
+REFINE = {"icp_samples": 500, "icp_rounds": 2, "coat_m": 0.0}  # the clouds are the bare CAD
 LAT0, LON0 = 33.6140, -118.4250
 
 

@@ -13,11 +13,12 @@ from poseidon.aggregate.burial import (
     floor_frame,
     object_in_floor,
     orient_towards,
-    size_correction,
 )
 from poseidon.aggregate.evidence import cloud_similarity
-from poseidon.aggregate.measures import axis_tilt, buried_volume_fraction, sized_in_floor
+from poseidon.aggregate.measures import axis_tilt, buried_volume_fraction, sized_in
+from poseidon.aggregate.refine_pose import size_correction
 from poseidon.geometry.transforms import apply, invert, make_T
+from poseidon.inputs.cad import coated
 
 
 def test_plane_fit_recovers_a_known_tilt():
@@ -113,9 +114,35 @@ def test_a_drum_in_a_world_off_scale_is_measured_at_its_own_size(k):
     assert abs(rigid - 0.35) > 0.05
     similarity = cloud_similarity(surface, T_rigid, cloud)
     assert similarity[0] == pytest.approx(k, abs=0.012)
-    sized = burial_measures(mesh, sized_in_floor(T_rigid, T_floor_k, *similarity))
+    sized = burial_measures(mesh, sized_in(T_rigid, T_floor_k, *similarity))
     assert sized["burial_depth_m"] == pytest.approx(0.35, abs=0.01)
     assert sized["oriented_height_m"] == pytest.approx(1.0, abs=0.01)
+    # a camera 2.4 m above the drum's cap: its distance to the drum, k times off in the
+    # scaled world, is back in meters for the resized CAD
+    T_cam = make_T(np.eye(3), [0.5, -0.3, 3.2])
+    T_cam_k = T_floor_k @ make_T(np.eye(3), k * T_cam[:3, 3])
+    true = np.linalg.norm((invert(T_cam) @ make_T(np.eye(3), [0.2, -0.1, 0.15]))[:3, 3])
+    in_cam = sized_in(T_rigid, T_cam_k, *similarity)
+    assert np.linalg.norm(in_cam[:3, 3]) == pytest.approx(true, rel=0.01)
+    assert np.linalg.norm((invert(T_cam_k) @ T_rigid)[:3, 3]) / true - 1 == pytest.approx(
+        k - 1, abs=0.02
+    )
+
+
+def test_a_crust_shows_as_size_unless_the_cad_is_grown_by_it():
+    """A drum lying on its side under a 2 cm crust, at the true scale, seen from above one
+    side (3 mm noise): against the bare CAD the similarity takes the crust for a scale 5-6 %
+    off; against the CAD grown by the crust its ratio is 1."""
+    mesh = trimesh.creation.cylinder(radius=0.3, height=1.0, sections=64)
+    T = make_T(Rotation.from_euler("y", 90, degrees=True).as_matrix(), [0.4, 0.2, 0.1])
+    crust = coated(mesh, 0.02)
+    pts, faces = trimesh.sample.sample_surface(crust, 20000, seed=1)
+    seen = pts[crust.face_normals[faces] @ (T[:3, :3].T @ [0.5, 0.0, 0.85]) > 0.2]
+    cloud = apply(T, seen) + np.random.default_rng(2).normal(scale=0.003, size=(len(seen), 3))
+    bare, _ = trimesh.sample.sample_surface(mesh, 20000, seed=0)
+    grown, _ = trimesh.sample.sample_surface(coated(mesh, 0.02), 20000, seed=0)
+    assert cloud_similarity(bare, T, cloud)[0] > 1.04
+    assert cloud_similarity(grown, T, cloud)[0] == pytest.approx(1.0, abs=0.006)
 
 
 def test_size_correction_is_applied_only_to_a_plausible_fit_after_icp():
@@ -127,3 +154,4 @@ def test_size_correction_is_applied_only_to_a_plausible_fit_after_icp():
     assert "too few" in size_correction(None, True, conf)["reason"]
     off = size_correction(sim, True, {**conf, "size_correction": False})
     assert not off["applied"] and off["ratio"] == 1.08
+    assert "refine_pose.size_correction" in off["reason"]

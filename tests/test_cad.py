@@ -161,6 +161,24 @@ def test_load_mesh_is_cached_but_returns_copies(registry):
     assert np.abs(b.bounds.mean(axis=0)).max() < 1e-3
 
 
+@pytest.mark.parametrize("name", NAMES)
+def test_a_coat_lies_its_thickness_outside_the_whole_surface(registry, meshes, name):
+    """The coated CAD, sampled evenly, lies 2 cm outside the bare one nearly everywhere
+    (rounded over edges and rims, as a crust grows), and is still a closed mesh."""
+    bare = meshes[name]
+    grown = registry[name].load_mesh(0.02)
+    assert grown.is_watertight
+    points, _ = trimesh.sample.sample_surface(grown, 3000, seed=0)
+    d = trimesh.proximity.signed_distance(bare, points)  # trimesh: negative outside
+    assert np.all(d < 0)
+    assert abs(np.median(-d) - 0.02) < 0.0005, np.median(-d)
+    assert np.mean(-d > 0.015) > 0.85, np.mean(-d > 0.015)
+    np.testing.assert_allclose(grown.extents, bare.extents + 0.04, atol=0.005)
+    assert len(registry[name].load_mesh(0.0).faces) == len(bare.faces)
+    with pytest.raises(ValueError, match="coat thickness"):
+        registry[name].load_mesh(-0.01)
+
+
 def _write_registry(tmp_path: Path, entries: dict) -> Path:
     shutil.copy(DEFAULT_REGISTRY.parent / "barrel.ply", tmp_path / "barrel.ply")
     path = tmp_path / "models.yaml"

@@ -15,13 +15,13 @@ import numpy as np
 import trimesh
 
 from poseidon.aggregate.confidence import CONFIDENCE_CONF, score
-from poseidon.aggregate.evidence import burial_evidence, cloud_similarity
+from poseidon.aggregate.evidence import burial_evidence
 from poseidon.aggregate.measures import (
     burial_depth,
     burial_measures,
     object_in_floor,
     oriented_height,
-    sized_in_floor,
+    sized_in,
 )
 from poseidon.core.config import merge_conf
 from poseidon.core.io import read_json, upstream_status, write_json
@@ -37,8 +37,6 @@ default_conf = {
     "min_floor_points": 50,
     "min_frames": 3,
     "support_tol_m": 0.02,
-    "size_correction": True,
-    "size_correction_max": 0.5,
     "bootstrap": 200,
     "interval_z": 1.645,
     "confidence": CONFIDENCE_CONF,
@@ -57,25 +55,6 @@ def depth_sigma(bootstrap_std: float, predicted_error: float) -> float:
 def depth_interval(depth: float, sigma: float, z: float) -> list[float]:
     """``depth -+ z sigma``, the lower end no less than 0 (no object is buried less)."""
     return [max(0.0, depth - z * sigma), depth + z * sigma]
-
-
-def size_correction(similarity, refined: bool, conf: dict) -> dict:
-    """Whether the measures are read off the CAD resized to the cloud (``sized_in_floor``):
-    only after ICP (a monocular pose is not on the cloud, so the similarity would have to
-    find it first), with the correction switched on, and for a size ratio within
-    ``size_correction_max`` of 1 (beyond it the similarity has left the object)."""
-    k = None if similarity is None else similarity[0]
-    if not conf["size_correction"]:
-        reason = "switched off (burial.size_correction)"
-    elif not refined:
-        reason = "no ICP: the pose is not fitted to the cloud"
-    elif k is None:
-        reason = "too few object-cloud points"
-    elif abs(k - 1.0) > conf["size_correction_max"]:
-        reason = f"size ratio {k:.3f} beyond 1 -+ {conf['size_correction_max']}"
-    else:
-        reason = None
-    return {"applied": reason is None, "ratio": k, "reason": reason}
 
 
 def run(
@@ -128,10 +107,12 @@ def run(
         verts = np.asarray(mesh.vertices)
         rigid_depth = burial_depth(verts, T_rigid)
         plane_fraction = float(plane.inliers.mean())
-        surface, _ = trimesh.sample.sample_surface(mesh, 3000, seed=conf["seed"])
+        # the cloud is weighed against the CAD as ICP fitted it, grown by the crust; the
+        # measures are the bare CAD's
+        coat = cad.load_mesh(pose.get("coat_m", 0.0))
+        surface, _ = trimesh.sample.sample_surface(coat, 3000, seed=conf["seed"])
         cloud_object = read_points(f"{scaled_dir}/cloud_object.ply")
-        dense_surface, _ = trimesh.sample.sample_surface(mesh, 20000, seed=conf["seed"])
-        similarity = cloud_similarity(dense_surface, T_obj2world, cloud_object, seed=conf["seed"])
+        sized = pose.get("size_correction") or {"applied": False, "ratio": None}
         evidence = burial_evidence(
             verts,
             surface,
@@ -143,15 +124,18 @@ def run(
             centres,
             rigid_depth,
             oriented_height(verts, T_rigid),
-            None if similarity is None else similarity[0],
+            sized["ratio"],
             conf,
         )
-        sizing = size_correction(similarity, evidence["icp_refined"], conf)
         T_obj2floor = T_rigid
-        if sizing["applied"]:
-            T_obj2floor = sized_in_floor(T_obj2world, T_floor2world, *similarity)
+        if sized["applied"]:
+            T_obj2floor = sized_in(
+                T_obj2world, T_floor2world, sized["ratio"], sized["R"], sized["t"]
+            )
         measures = burial_measures(mesh, T_obj2floor)
         result.update(measures)
+        sizing = {k: sized.get(k) for k in ("applied", "ratio")}
+        sizing["reason"] = sized.get("reason", "pose.json has no size correction")
         sizing["burial_depth_rigid_m"] = rigid_depth
         evidence.update(
             frames_registered_fraction=n_reg / max(n_all, 1),

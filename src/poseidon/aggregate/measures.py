@@ -85,19 +85,20 @@ def object_in_floor(T_obj2world: np.ndarray, T_floor2world: np.ndarray) -> np.nd
     return invert(T_floor2world) @ T_obj2world
 
 
-def sized_in_floor(
-    T_obj2world: np.ndarray, T_floor2world: np.ndarray, k: float, R: np.ndarray, t: np.ndarray
+def sized_in(
+    T_obj2world: np.ndarray, T_frame2world: np.ndarray, k: float, R: np.ndarray, t: np.ndarray
 ) -> np.ndarray:
-    """``T_obj2floor`` of the CAD moved by the similarity ``x -> k R x + t`` (world to world)
-    onto the object cloud, in a floor frame whose lengths are divided by ``k``.
+    """The pose in a frame (the floor's, a camera's) of the CAD moved by the similarity
+    ``x -> k R x + t`` (world to world) onto the object cloud, with that frame's lengths
+    divided by ``k``: a rigid pose in meters.
 
     Where the object's size in the scaled world is ``k`` times its CAD's, every length there
     is ``k`` times too long (the scale is off by ``k``): the CAD scaled by ``k`` fits the
-    cloud, and its depth below the floor over ``k`` is the depth in meters. The floor plane
-    (z = 0) is unmoved by the division."""
+    cloud, and its depth below the floor, or its distance to a camera, over ``k`` is the one
+    in meters. The frame's origin and axes are unmoved by the division."""
     sim = np.eye(4)
     sim[:3, :3], sim[:3, 3] = k * np.asarray(R, dtype=float), t
-    T = invert(T_floor2world) @ sim @ T_obj2world
+    T = invert(T_frame2world) @ sim @ T_obj2world
     T[:3, :] /= k
     return T
 

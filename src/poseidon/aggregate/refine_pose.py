@@ -14,7 +14,9 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from poseidon.aggregate.evidence import cloud_similarity
 from poseidon.aggregate.icp import refine_poses
+from poseidon.aggregate.measures import sized_in
 from poseidon.aggregate.rotation_avg import align_poses, average_poses
 from poseidon.core.config import merge_conf
 from poseidon.core.io import read_json, upstream_status, write_json
@@ -38,6 +40,10 @@ default_conf = {
     "icp_probe_points": 1000,
     "icp_probe_rounds": 5,
     "rotation_threshold_rad": 0.2,
+    "coat_m": 0.015,
+    "size_correction": True,
+    "size_correction_max": 0.5,
+    "size_samples": 20000,
     "seed": 0,
 }
 
@@ -55,6 +61,43 @@ def _finite_median(values: np.ndarray) -> float | None:
     return float(np.median(v)) if len(v) else None
 
 
+def size_correction(similarity, refined: bool, conf: dict) -> dict:
+    """Whether the final poses are those of the CAD resized to the cloud (:func:`sized_in`):
+    only after ICP (a monocular pose is not on the cloud, so the similarity would have to
+    find it first), with the correction switched on, and for a size ratio within
+    ``size_correction_max`` of 1 (beyond it the similarity has left the object)."""
+    k = None if similarity is None else similarity[0]
+    if not conf["size_correction"]:
+        reason = "switched off (refine_pose.size_correction)"
+    elif not refined:
+        reason = "no ICP: the pose is not fitted to the cloud"
+    elif k is None:
+        reason = "too few object-cloud points"
+    elif abs(k - 1.0) > conf["size_correction_max"]:
+        reason = f"size ratio {k:.3f} beyond 1 -+ {conf['size_correction_max']}"
+    else:
+        reason = None
+    out = {"applied": reason is None, "ratio": k, "reason": reason, "R": None, "t": None}
+    if similarity is not None:
+        out.update(R=similarity[1], t=similarity[2])
+    return out
+
+
+def sizing(T_obj2world: np.ndarray, cad: CadModel, scaled_dir: Path, refined: bool, conf: dict):
+    """The size correction of the final pose (:func:`size_correction`): the similarity of the
+    CAD grown by ``coat_m`` onto the whole object cloud (``size_samples`` surface samples),
+    found even where it is not applied (burial's evidence weighs its ratio). The crust is
+    the object's, not the scale's: against the bare CAD, the encrusted objects of the
+    synthetic dives showed 1-7 % larger than at their true scale."""
+    similarity = None
+    cloud = read_points(Path(scaled_dir) / "cloud_object.ply")
+    if len(cloud):
+        mesh = cad.load_mesh(conf["coat_m"])
+        surface, _ = trimesh.sample.sample_surface(mesh, conf["size_samples"], seed=conf["seed"])
+        similarity = cloud_similarity(surface, T_obj2world, cloud, seed=conf["seed"])
+    return size_correction(similarity, refined, conf)
+
+
 def _icp(
     poses: np.ndarray, R_ref: np.ndarray, cad: CadModel, scaled_dir: Path, conf: dict, result: dict
 ):
@@ -68,7 +111,7 @@ def _icp(
         result["icp_skipped"] = f"object cloud has {len(cloud)} points"
         return None
     cloud = _downsample(cloud, conf["icp_max_points"], conf["seed"])
-    mesh = cad.load_mesh()
+    mesh = cad.load_mesh(conf["coat_m"])  # the cloud is of the encrusted object
     samples, faces = trimesh.sample.sample_surface(mesh, conf["icp_samples"], seed=conf["seed"])
     axes = cad.symmetries.get("symmetries_continuous", [])
 
@@ -105,7 +148,9 @@ def run(
     scaled_dir = Path(scaled)
     hyps, sc = read_json(hypotheses), read_json(scale)
     cams = read_json(scaled_dir / "cameras.json")
-    result = {"units": "m", "stage": "refine_pose", "icp": bool(conf["icp"])}
+    result = {
+        "units": "m", "stage": "refine_pose", "icp": bool(conf["icp"]), "coat_m": conf["coat_m"]
+    }  # fmt: skip
     status = upstream_status(sc)
     poses = []
     if status == "ok":
@@ -141,6 +186,14 @@ def run(
         aligned = align_poses(candidates, T_obj2world[:3, :3], cad.symmetries)
         aligned_mono = align_poses(mono, T_obj2world[:3, :3], cad.symmetries)
         t_mean = T_obj2world[:3, 3]
+        sized = sizing(T_obj2world, cad, scaled_dir, refined is not None, conf)
+
+        def in_camera(T_cam2world):
+            T_cam2world = np.asarray(T_cam2world)
+            if sized["applied"]:
+                return sized_in(T_obj2world, T_cam2world, sized["ratio"], sized["R"], sized["t"])
+            return invert(T_cam2world) @ T_obj2world
+
         result.update(
             {
                 "T_obj2world": T_obj2world,
@@ -164,8 +217,9 @@ def run(
                         sc["inliers"], inliers, aligned_mono, aligned, strict=True
                     )
                 ],
+                "size_correction": sized,
                 "frames": {
-                    stem: {"T_obj2cam": invert(np.asarray(c["T_cam2world"])) @ T_obj2world}
+                    stem: {"T_obj2cam": in_camera(c["T_cam2world"])}
                     for stem, c in cams["frames"].items()
                 },
             }

@@ -58,17 +58,37 @@ class CadModel:
     diameter_bop_m: float
     symmetries: dict = field(default_factory=lambda: load_symmetries({}), compare=False)
 
-    def load_mesh(self) -> trimesh.Trimesh:
-        """The mesh in meters; parsed once per file version, returned as a fresh copy."""
+    def load_mesh(self, coat_m: float = 0.0) -> trimesh.Trimesh:
+        """The mesh in meters; parsed once per file version, returned as a fresh copy, grown
+        by a crust ``coat_m`` thick where that is given (:func:`coated`)."""
         path = Path(self.mesh_path)
         stat = path.stat()
-        return _read_mesh(str(path.resolve()), stat.st_mtime_ns, stat.st_size).copy()
+        mesh = _read_mesh(str(path.resolve()), stat.st_mtime_ns, stat.st_size).copy()
+        return coated(mesh, coat_m) if coat_m else mesh
 
     def symmetry_transforms(
         self, max_step_rad: float | None = None, n_continuous: int = 36
     ) -> list[np.ndarray]:
         """4x4 symmetry transforms, identity first (see ``poseidon.geometry.symmetry``)."""
         return symmetry_transforms(self.symmetries, max_step_rad, n_continuous)
+
+
+def coated(mesh: trimesh.Trimesh, thickness_m: float, max_edge_m: float = 0.05) -> trimesh.Trimesh:
+    """A copy of ``mesh`` grown by ``thickness_m`` along its vertex normals (coincident vertices
+    merged first, so edges round off instead of opening): the object as the camera sees it
+    after years of sediment and marine growth. The paper puts its underestimated burial
+    depths down to that extra volume, which the bare CAD lacks: matched to the bigger object,
+    the bare CAD is placed nearer the camera, so the scale from those poses comes out small."""
+    import trimesh
+
+    if thickness_m < 0:
+        raise ValueError(f"coat thickness: expected >= 0 m, got {thickness_m}")
+    # long faces split first: their corners' normals lean over the edges they share, and
+    # would carry the whole face out by less than the thickness
+    v, f = trimesh.remesh.subdivide_to_size(mesh.vertices, mesh.faces, max_edge=max_edge_m)
+    grown = trimesh.Trimesh(v, f, process=True)
+    grown.vertices = grown.vertices + thickness_m * grown.vertex_normals
+    return grown
 
 
 @functools.lru_cache(maxsize=32)

@@ -189,6 +189,10 @@ properties:
       icp_probe_points: {type: integer, minimum: 0}
       icp_probe_rounds: {type: integer, minimum: 0}
       rotation_threshold_rad: {type: number, exclusiveMinimum: 0}
+      coat_m: {type: number, minimum: 0, maximum: 0.2}
+      size_correction: {type: boolean}
+      size_correction_max: {type: number, exclusiveMinimum: 0}
+      size_samples: {type: integer, minimum: 100}
       seed: {type: integer}
     additionalProperties: false
   burial:
@@ -202,8 +206,6 @@ properties:
       min_frames: {type: integer, minimum: 1}
       support_tol_m: {type: number, exclusiveMinimum: 0}
       bootstrap: {type: integer, minimum: 10}
-      size_correction: {type: boolean}
-      size_correction_max: {type: number, exclusiveMinimum: 0}
       interval_z: {type: number, exclusiveMinimum: 0}
       confidence:
         type: object
