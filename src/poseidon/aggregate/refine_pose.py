@@ -83,14 +83,14 @@ def size_correction(similarity, refined: bool, conf: dict) -> dict:
     return out
 
 
-def sizing(T_obj2world: np.ndarray, cad: CadModel, scaled_dir: Path, refined: bool, conf: dict):
+def sizing(T_obj2world: np.ndarray, cad: CadModel, cloud: np.ndarray, refined: bool, conf: dict):
     """The size correction of the final pose (:func:`size_correction`): the similarity of the
     CAD grown by ``coat_m`` onto the whole object cloud (``size_samples`` surface samples),
     found even where it is not applied (burial's evidence weighs its ratio). The crust is
     the object's, not the scale's: against the bare CAD, the encrusted objects of the
-    synthetic dives showed 1-7 % larger than at their true scale."""
+    synthetic dives showed 1-7 % larger than at their true scale. ``cloud``: the scaled
+    object cloud."""
     similarity = None
-    cloud = read_points(Path(scaled_dir) / "cloud_object.ply")
     if len(cloud):
         mesh = cad.load_mesh(conf["coat_m"])
         surface, _ = trimesh.sample.sample_surface(mesh, conf["size_samples"], seed=conf["seed"])
@@ -99,14 +99,13 @@ def sizing(T_obj2world: np.ndarray, cad: CadModel, scaled_dir: Path, refined: bo
 
 
 def _icp(
-    poses: np.ndarray, R_ref: np.ndarray, cad: CadModel, scaled_dir: Path, conf: dict, result: dict
+    poses: np.ndarray, R_ref: np.ndarray, cad: CadModel, cloud: np.ndarray, conf: dict, result: dict
 ):
-    """ICP of ``poses`` against the scaled object cloud; None (the reason in ``result``)
+    """ICP of ``poses`` against the scaled object ``cloud``; None (the reason in ``result``)
     where the cloud is too small. With ``icp_group_m`` and ``icp_group_deg`` set, starts
     within those of each other (aligned by symmetry to ``R_ref``) share one ICP, whose result
     each of them takes (:func:`poseidon.aggregate.icp.group_starts`); with ``icp_probe_points``
     and ``icp_probe_rounds`` the leaders first probe a thinned cloud and are regrouped."""
-    cloud = read_points(Path(scaled_dir) / "cloud_object.ply")
     if len(cloud) < conf["min_cloud_points"]:
         result["icp_skipped"] = f"object cloud has {len(cloud)} points"
         return None
@@ -164,7 +163,8 @@ def run(
         mono = np.asarray(poses)
         T_mono, fit, _ = average_poses(mono, cad.symmetries, conf["rotation_threshold_rad"])
         used = np.ones(len(mono), bool)
-        refined = _icp(mono, T_mono[:3, :3], cad, scaled_dir, conf, result) if conf["icp"] else None
+        cloud = read_points(scaled_dir / "cloud_object.ply")
+        refined = _icp(mono, T_mono[:3, :3], cad, cloud, conf, result) if conf["icp"] else None
         T_obj2world, candidates = T_mono, mono
         if refined is not None:
             used = refined.kept
@@ -186,7 +186,7 @@ def run(
         aligned = align_poses(candidates, T_obj2world[:3, :3], cad.symmetries)
         aligned_mono = align_poses(mono, T_obj2world[:3, :3], cad.symmetries)
         t_mean = T_obj2world[:3, 3]
-        sized = sizing(T_obj2world, cad, scaled_dir, refined is not None, conf)
+        sized = sizing(T_obj2world, cad, cloud, refined is not None, conf)
 
         def in_camera(T_cam2world):
             T_cam2world = np.asarray(T_cam2world)

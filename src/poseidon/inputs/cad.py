@@ -77,8 +77,8 @@ def coated(mesh: trimesh.Trimesh, thickness_m: float, max_edge_m: float = 0.05) 
     """A copy of ``mesh`` grown by ``thickness_m`` along its vertex normals (coincident vertices
     merged first, so edges round off instead of opening): the object as the camera sees it
     after years of sediment and marine growth. The paper puts its underestimated burial
-    depths down to that extra volume, which the bare CAD lacks: matched to the bigger object,
-    the bare CAD is placed nearer the camera, so the scale from those poses comes out small."""
+    depths down to that extra volume, which the bare CAD lacks: ICP and the size correction
+    (refine_pose) fit this grown copy to the cloud, so the crust is not taken for size."""
     import trimesh
 
     if thickness_m < 0:
