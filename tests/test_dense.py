@@ -3,6 +3,7 @@ scored against the true surfaces of a synthetic clip."""
 
 from __future__ import annotations
 
+import dataclasses
 import shutil
 import warnings
 
@@ -24,8 +25,10 @@ from poseidon.reconstruct.mvs.base import SparseModel, SparseView
 from poseidon.reconstruct.mvs.cpu import (
     CpuMvs,
     depth_normals,
+    fuse,
     merge_depths,
     pair_depth,
+    trim_near_side,
     valid_median,
 )
 from poseidon.reconstruct.mvs.rectify import Rectified
@@ -218,6 +221,54 @@ def test_pair_depths_merge_by_majority_around_their_median():
     maps[2, 0, 2] = 3.0
     merged = merge_depths(list(maps), tol=0.01)
     np.testing.assert_allclose(merged[0], [2.0, 0.0, 3.0, 0.0], atol=1e-6)
+
+
+def plinth_depth(view: SparseView, top=0.5, half=0.4) -> np.ndarray:
+    """Depth map of a floor (z = 0) with a square plinth top (z = ``top``, |x|, |y| < ``half``)."""
+    u, v = np.meshgrid(np.arange(view.width), np.arange(view.height))
+    rays = np.stack([(u - view.K[0, 2]) / view.K[0, 0], (v - view.K[1, 2]) / view.K[1, 1]], -1)
+    rays = np.concatenate([rays, np.ones(u.shape + (1,))], -1) @ view.R  # world, per unit z
+    c = view.center
+    depth = -c[2] / rays[..., 2]
+    z_top = (top - c[2]) / rays[..., 2]
+    hit = c[:2] + z_top[..., None] * rays[..., :2]
+    on_top = (np.abs(hit) < half).all(-1) & (z_top > 0)
+    return np.where(on_top, z_top, depth).astype(np.float32)
+
+
+def test_fusion_drops_the_object_depth_bled_onto_the_background_beside_it():
+    """Block matching bleeds the depth of a near surface onto the background beside its
+    outline by about half its window. Nine views of a plinth on a floor, each depth map with
+    the plinth grown by 4 px: fused as they are, the cloud holds points in the air beside the
+    plinth (the other views bled the same way and agree with them); with the near side of
+    every depth edge trimmed by 6 px (``edge_trim_px``), those are gone and both surfaces
+    stay covered (the floor loses some of its far part too, where its depth grows by more than
+    ``edge_jump`` within 6 px)."""
+    views = [
+        look(np.array([3.0 * np.cos(a), 3.0 * np.sin(a), 2.0]), [0.0, 0.0, 0.2])
+        for a in np.linspace(-0.6, 0.6, 9)
+    ]
+    views = [dataclasses.replace(v, name=f"{i:02d}.png") for i, v in enumerate(views)]
+    true = [plinth_depth(v) for v in views]
+    grown = [cv2.erode(d, np.ones((9, 9), np.uint8)) for d in true]
+    bled = [np.where(g < 0.95 * d, g, d) for g, d in zip(grown, true, strict=True)]
+    colors = [np.zeros(d.shape + (3,), np.uint8) for d in true]
+    near = {i: [j for j in range(len(views)) if j != i] for i in range(len(views))}
+    conf = CpuMvs.default_conf
+
+    def shares(depths):
+        pts = fuse(views, depths, colors, near, conf).points
+        on_floor = np.abs(pts[:, 2]) < 0.01
+        on_top = (np.abs(pts[:, 2] - 0.5) < 0.01) & (np.abs(pts[:, :2]) < 0.41).all(1)
+        return np.mean(~on_floor & ~on_top), on_top.sum(), on_floor.sum()
+
+    air_as_is, _, _ = shares(bled)
+    _, top_true, floor_true = shares(true)
+    trimmed = [trim_near_side(d, 6, conf["edge_jump"]) for d in bled]
+    air, top, floor = shares(trimmed)
+    assert air_as_is > 0.03, air_as_is
+    assert air < 0.2 * air_as_is, (air, air_as_is)
+    assert top > 0.8 * top_true and floor > 0.8 * floor_true, (top, top_true, floor, floor_true)
 
 
 def test_backend_choice():

@@ -170,6 +170,16 @@ def merge_depths(depths: list[np.ndarray], tol: float) -> np.ndarray:
     return mean.astype(np.float32)
 
 
+def trim_near_side(depth: np.ndarray, radius: int, jump: float) -> np.ndarray:
+    """``depth`` without the pixels within ``radius`` of a surface farther by more than
+    ``jump`` (relative): block matching bleeds a near surface's depth by about half its window
+    onto the background beside its outline. 0: unchanged."""
+    if radius <= 0:
+        return depth
+    far = cv2.dilate(depth, np.ones((2 * radius + 1, 2 * radius + 1), np.uint8))
+    return np.where(far > (1.0 + jump) * depth, 0.0, depth).astype(depth.dtype)
+
+
 def backproject(view: SparseView, depth: np.ndarray, ij: np.ndarray) -> np.ndarray:
     """World points of pixels ``ij`` (N, 2: column, row) at their depth.
 
@@ -293,6 +303,8 @@ class CpuMvs(DenseBackend):
         "consistency_views": 8,
         "min_consistent": 2,
         "depth_tol": 0.01,
+        "edge_trim_px": 0,
+        "edge_jump": 0.05,
         "pixel_step": 2,
         "clahe_clip": 2.0,
         "num_threads": -1,
@@ -372,4 +384,5 @@ class CpuMvs(DenseBackend):
             maps.append(d)
         if not maps:
             return np.zeros((view.height, view.width), np.float32), 0, skipped
-        return merge_depths(maps, conf["depth_tol"]), len(maps), skipped
+        merged = merge_depths(maps, conf["depth_tol"])
+        return trim_near_side(merged, conf["edge_trim_px"], conf["edge_jump"]), len(maps), skipped
