@@ -404,6 +404,12 @@ burial:
       cloud_mostly_unexplained: 1.0
       # Fraction of the posed CAD above the floor with no cloud point near it.
       cad_unseen: 0.0
+      # That fraction beyond 0.7, after ICP (0 without ICP) (m per unit): a flyby sees the
+      # near side and the top, 0.12-0.65 of the CAD unseen on the 28 synthetic objects within
+      # 5 cm of the truth; more is a CAD held up in the water where the cameras saw none, as
+      # when a deeply buried object's visible part is taken for a whole one on the floor (0.79
+      # unseen, 55 cm off, on a hard mousetrap). Its prior, 10 cm per tenth: not fitted.
+      cad_mostly_unseen: 1.0
       # Fractions of the scale inliers left out of the rotation average, and of the
       # hypotheses left out of the scale.
       rotation_outliers: 0.0

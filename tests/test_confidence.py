@@ -59,6 +59,9 @@ def test_terms_read_the_evidence():
     assert terms({**EVIDENCE, "icp_refined": True})["cloud_mostly_unexplained"] == 0.0
     monocular = terms({**EVIDENCE, "icp_refined": False, "cloud_fit_fraction": 0.3})
     assert monocular["cloud_mostly_unexplained"] == 0.0
+    unseen = terms({**EVIDENCE, "icp_refined": True, "cad_seen_fraction": 0.1})
+    assert unseen["cad_mostly_unseen"] == pytest.approx(0.2)
+    assert terms({**EVIDENCE, "icp_refined": True})["cad_mostly_unseen"] == 0.0
     assert terms({**EVIDENCE, "scale_depth_sigma_m": None})["scale_depth_sigma"] is None
     assert terms({k: v for k, v in EVIDENCE.items() if k != "floor_coverage"})["floor_gap"] is None
 
@@ -184,13 +187,10 @@ def test_cloud_size_ratio_reads_a_wrong_scale_off_a_half_buried_drum(k):
     assert cloud_similarity(surface, T_icp, cloud[:40]) is None
 
 
-def test_an_icp_fit_beside_most_of_the_cloud_is_flagged_with_the_shipped_weights():
-    """A drum lying half buried, its cloud the upper surface seen (4 mm noise) plus the floor
-    the segmentation took in around it (30 % of the cloud, as on good synthetic objects).
-    ICP left on the right pose: the config's score stays below the threshold. ICP settled
-    0.3 m to the side and 5 cm low, on a rim of the cloud (every other term as clean as on the
-    right pose): flagged, by the share of the cloud it leaves unexplained alone."""
-    conf = yaml.safe_load((REPO / "config/config.yaml").read_text())["burial"]["confidence"]
+def half_buried_drum():
+    """A drum lying half buried: CAD surface samples, its true pose, its cloud (the upper
+    surface seen, 4 mm noise, plus the floor the segmentation took in around it: 30 % of the
+    cloud, as on good synthetic objects) and evidence as clean as on a right pose."""
     mesh = trimesh.creation.cylinder(radius=0.3, height=1.0, sections=64)
     surface, _ = trimesh.sample.sample_surface(mesh, 4000, seed=0)
     rng = np.random.default_rng(5)
@@ -214,6 +214,16 @@ def test_an_icp_fit_beside_most_of_the_cloud_is_flagged_with_the_shipped_weights
         "cloud_size_ratio": 1.02,
         "icp_refined": True,
     }
+    return surface, T_true, cloud, clean
+
+
+def test_an_icp_fit_beside_most_of_the_cloud_is_flagged_with_the_shipped_weights():
+    """The half-buried drum. ICP left on the right pose: the config's score stays below the
+    threshold. ICP settled 0.3 m to the side and 5 cm low, on a rim of the cloud (every other
+    term as clean as on the right pose): flagged, by the share of the cloud it leaves
+    unexplained alone (most of the CAD is unseen there too, which flags it as well)."""
+    conf = yaml.safe_load((REPO / "config/config.yaml").read_text())["burial"]["confidence"]
+    surface, T_true, cloud, clean = half_buried_drum()
     right = {**clean, **cloud_support(surface, T_true, cloud, np.eye(4), 0.02)}
     T_beside = make_T(T_true[:3, :3], [0.0, 0.3, -0.05])
     beside = {**clean, **cloud_support(surface, T_beside, cloud, np.eye(4), 0.02)}
@@ -222,5 +232,30 @@ def test_an_icp_fit_beside_most_of_the_cloud_is_flagged_with_the_shipped_weights
     assert not score(right, conf)["low_confidence"]
     assert terms(beside)["cloud_mostly_unexplained"] > 0.15
     assert score(beside, conf)["low_confidence"]
-    without = {**conf, "weights": {**conf["weights"], "cloud_mostly_unexplained": 0.0}}
-    assert not score(beside, without)["low_confidence"]
+    weights = {**conf["weights"], "cad_mostly_unseen": 0.0}
+    assert score(beside, {**conf, "weights": weights})["low_confidence"]
+    weights["cloud_mostly_unexplained"] = 0.0
+    assert not score(beside, {**conf, "weights": weights})["low_confidence"]
+
+
+def test_a_cad_held_up_where_the_cameras_saw_nothing_is_flagged_with_the_shipped_weights():
+    """The half-buried drum posed whole on the floor (0.3 m up: burial depth 0). Even with
+    its cloud as well explained as by the right pose, most of the posed CAD has no cloud near
+    it: flagged by that share alone, while the right pose leaves the unseen side only."""
+    conf = yaml.safe_load((REPO / "config/config.yaml").read_text())["burial"]["confidence"]
+    surface, T_true, cloud, clean = half_buried_drum()
+    right = {**clean, **cloud_support(surface, T_true, cloud, np.eye(4), 0.02)}
+    held_up = {
+        **clean,
+        **cloud_support(surface, make_T(T_true[:3, :3], [0.0, 0.0, 0.3]), cloud, np.eye(4), 0.02),
+        "cloud_fit_fraction": right["cloud_fit_fraction"],
+    }
+    assert 1 - right["cad_seen_fraction"] < 0.6, right["cad_seen_fraction"]
+    assert terms(right)["cad_mostly_unseen"] == 0.0
+    assert not score(right, conf)["low_confidence"]
+    assert terms(held_up)["cad_mostly_unseen"] > 0.15, held_up["cad_seen_fraction"]
+    assert score(held_up, conf)["low_confidence"]
+    without = {**conf, "weights": {**conf["weights"], "cad_mostly_unseen": 0.0}}
+    assert not score(held_up, without)["low_confidence"]
+    monocular = {**held_up, "icp_refined": False}
+    assert terms(monocular)["cad_mostly_unseen"] == 0.0

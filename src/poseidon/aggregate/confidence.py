@@ -4,7 +4,8 @@
 The predicted error (m) is a weighted sum of non-negative terms, each a way the estimate fails
 (:mod:`poseidon.aggregate.evidence`): the hypotheses disagree on the depth, ICP moved the depth
 away from the monocular poses, the scale is loose, the floor is rough or seen on one side only,
-the posed CAD does not explain the cloud (or, after ICP, not even half of it), the object in
+the posed CAD does not explain the cloud (or, after ICP, not even half of it), most of the
+posed CAD stands where the cloud has nothing, the object in
 the cloud is not the CAD's size, few hypotheses agree. The weights and the threshold are fitted
 on synthetic dives against the true error by benchmarks/calibrate_confidence.py; config.yaml
 (burial.confidence) holds them. An object is flagged where the predicted error exceeds the
@@ -31,6 +32,23 @@ def _mostly_unexplained(e: Mapping) -> float:
     return max(1.0 - e["cloud_fit_fraction"] - UNEXPLAINED_KNEE, 0.0)
 
 
+CAD_UNSEEN_KNEE = 0.7
+"""Share of the posed CAD above the floor with no cloud near it beyond which the CAD stands
+where the cameras saw no object: a flyby sees the side of an object that faces it and its top
+(0.12-0.65 unseen on the 28 synthetic objects within 5 cm of the truth, normal and hard
+dives; 0.58-0.78 on those more than 10 cm off), so more than 0.7 means the pose holds the
+CAD up in the water, as where the visible part of a deeply buried object was taken for a
+whole one lying on the floor."""
+
+
+def _mostly_unseen(e: Mapping) -> float:
+    """How far the posed CAD's unseen share exceeds :data:`CAD_UNSEEN_KNEE` (0 without ICP:
+    a monocular pose a few centimetres off the cloud would leave most of the CAD unseen)."""
+    if not e["icp_refined"]:
+        return 0.0
+    return max(1.0 - e["cad_seen_fraction"] - CAD_UNSEEN_KNEE, 0.0)
+
+
 TERMS = {
     "depth_spread": lambda e: e["depth_spread_m"],
     "icp_depth_change": lambda e: abs(e["icp_depth_change_m"]),
@@ -40,6 +58,7 @@ TERMS = {
     "cloud_unexplained": lambda e: 1.0 - e["cloud_fit_fraction"],
     "cloud_mostly_unexplained": _mostly_unexplained,
     "cad_unseen": lambda e: 1.0 - e["cad_seen_fraction"],
+    "cad_mostly_unseen": _mostly_unseen,
     "rotation_outliers": lambda e: 1.0 - e["rotation_inlier_fraction"],
     "scale_outliers": lambda e: 1.0 - e["scale_inlier_fraction"],
     "size_mismatch": lambda e: abs(e["cloud_size_ratio"] - 1.0),
@@ -56,6 +75,7 @@ CONFIDENCE_CONF = {
         "cloud_unexplained": 0.05,
         "cloud_mostly_unexplained": 1.0,
         "cad_unseen": 0.0,
+        "cad_mostly_unseen": 1.0,
         "rotation_outliers": 0.0,
         "scale_outliers": 0.1,
         "size_mismatch": 0.1,
@@ -66,7 +86,8 @@ CONFIDENCE_CONF = {
 them): meters of error per meter of spread, ICP shift, scale or plane scatter; 5 cm for a
 floor seen on no side or a cloud the CAD does not explain at all, 10 cm of error per tenth of
 the cloud left unexplained by ICP beyond half of it (8 of the 10 objects more than 10 cm off
-after ICP on hard synthetic dives left 0.55-0.86 of it), 10 cm for a scale fitted on
+after ICP on hard synthetic dives left 0.55-0.86 of it), as much per tenth of the posed CAD
+unseen beyond 0.7 of it, 10 cm for a scale fitted on
 none of the hypotheses, 0.1 m per unit of size mismatch (a cloud 10 % too big for the CAD is a
 scale 10 % off; the burial stage reads the depth at the object's own size, so what is left is
 the risk that the similarity slid, 1 cm per 10 %).

@@ -221,6 +221,7 @@ properties:
               cloud_unexplained: {type: number, minimum: 0}
               cloud_mostly_unexplained: {type: number, minimum: 0}
               cad_unseen: {type: number, minimum: 0}
+              cad_mostly_unseen: {type: number, minimum: 0}
               rotation_outliers: {type: number, minimum: 0}
               scale_outliers: {type: number, minimum: 0}
               size_mismatch: {type: number, minimum: 0}
