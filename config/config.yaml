@@ -130,10 +130,11 @@ dense:
     depth_tol: 0.01
     # Block matching bleeds a near surface's depth onto the background beside its outline (by
     # about half the window): edge_trim_px > 0 drops the pixels within that many of a surface
-    # farther by more than edge_jump (relative) from each view's depth map. 6 took a tilted
-    # barrel's top rim, 4 m away, from 2.8 % to 0.4 % too large at the true scale (depth error
-    # 3.2 -> 0.8 cm), but over the normal evaluation the mean burial error went 0.82 -> 1.02 cm
-    # and AR_MSSD 0.935 -> 0.920 at the estimated scale, so it is off.
+    # farther by more than edge_jump (relative) from each view's depth map. 6 took the size
+    # ratio of a tilted barrel 4 m away, whose top rim bled onto the floor, from 1.028 to 1.004
+    # at the true scale (depth error 3.2 -> 0.8 cm), but over the normal evaluation the mean
+    # burial error went 0.82 -> 1.02 cm and AR_MSSD 0.935 -> 0.920 at the estimated scale, so
+    # it is off.
     edge_trim_px: 0
     edge_jump: 0.05
     # A point from every pixel_step-th row and column of the view that first sees a surface.
