@@ -140,7 +140,7 @@ def test_a_crust_shows_as_size_unless_the_cad_is_grown_by_it():
     seen = pts[crust.face_normals[faces] @ (T[:3, :3].T @ [0.5, 0.0, 0.85]) > 0.2]
     cloud = apply(T, seen) + np.random.default_rng(2).normal(scale=0.003, size=(len(seen), 3))
     bare, _ = trimesh.sample.sample_surface(mesh, 20000, seed=0)
-    grown, _ = trimesh.sample.sample_surface(coated(mesh, 0.02), 20000, seed=0)
+    grown, _ = trimesh.sample.sample_surface(crust, 20000, seed=0)
     assert cloud_similarity(bare, T, cloud)[0] > 1.04
     assert cloud_similarity(grown, T, cloud)[0] == pytest.approx(1.0, abs=0.006)
 
