@@ -237,3 +237,63 @@ def test_umeyama_recovers_a_similarity_and_cameras_fix_its_rotation():
     est[:, :3, :3] /= 0.5
     _, R_fit, _ = align_cameras(est, true)
     assert np.degrees(rotation_angle(R_fit @ R.T, np.eye(3))) < 0.1
+
+
+def highlight_orbit(drift_m: float, seed: int) -> tuple[pycolmap.Reconstruction, list]:
+    """A model as the mapper leaves it: 24 views on an arc round a 0.3 m cylinder on a floor,
+    true poses and points, 0.3 px of noise, and the lens started 2 % long and 5 px off.
+
+    The cylinder's features are highlights: each slides ``drift_m`` round the surface towards
+    the camera's side, so its track fits no single 3D point (as a lamp-lit object's do)."""
+    rng = np.random.default_rng(seed)
+    true = [600.0, 490.5, 275.5, -0.05, 0.0]
+    cam = pycolmap.Camera(model="RADIAL", width=960, height=540, params=true, camera_id=1)
+    floor = np.column_stack([rng.uniform(-2.5, 2.5, (900, 2)), rng.normal(0, 0.02, 900)])
+    ang = rng.uniform(0, 2 * np.pi, 300)
+    ring = np.column_stack([0.3 * np.cos(ang), 0.3 * np.sin(ang), rng.uniform(0, 0.6, 300)])
+    tangent = np.column_stack([-np.sin(ang), np.cos(ang), np.zeros(300)])
+    points = np.vstack([floor, ring])
+    tracks = [pycolmap.Track() for _ in points]
+    rec = pycolmap.Reconstruction()
+    rec.add_camera_with_trivial_rig(cam)
+    for i, a in enumerate(np.linspace(-0.6 * np.pi, 0.6 * np.pi, 24)):
+        C = np.array([3.0 * np.cos(a), 3.0 * np.sin(a), 2.2 + 0.2 * np.sin(3 * a)])
+        z = np.array([0.0, 0.0, 0.2]) - C
+        z /= np.linalg.norm(z)
+        x = np.cross(z, [0.0, 0.0, 1.0])
+        x /= np.linalg.norm(x)
+        R = np.stack([x, np.cross(z, x), z])
+        seen = points.copy()
+        seen[len(floor) :] += drift_m * np.sin(np.arctan2(C[1], C[0]) - ang)[:, None] * tangent
+        uv = cam.img_from_cam(seen @ R.T - R @ C) + rng.normal(0, 0.3, (len(points), 2))
+        keep = (uv[:, 0] > 0) & (uv[:, 0] < 960) & (uv[:, 1] > 0) & (uv[:, 1] < 540)
+        keep[len(floor) :] &= (ring[:, :2] * (C[:2] - ring[:, :2])).sum(axis=1) > 0
+        idx = np.flatnonzero(keep)
+        image = pycolmap.Image(name=f"{i:06d}.png", keypoints=uv[idx], camera_id=1, image_id=i + 1)
+        pose = pycolmap.Rigid3d(pycolmap.Rotation3d(R), -R @ C)
+        rec.add_image_with_trivial_frame(image, pose)
+        for k, j in enumerate(idx):
+            tracks[j].add_element(i + 1, k)
+    for xyz, track in zip(points, tracks, strict=True):
+        if track.length() >= 2:
+            rec.add_point3D(xyz, track)
+    start = np.array(true)
+    start[0] *= 1.02
+    start[2] += 5.0
+    rec.cameras[1].params = start
+    return rec, true
+
+
+@pytest.mark.parametrize("seed", [1, 3])
+def test_final_adjustment_keeps_the_focal_length_where_highlights_slide_over_the_object(seed):
+    conf = {**sfm.default_conf, "num_threads": 1}
+    errors = {}
+    for loss in ("cauchy", "trivial"):
+        rec, true = highlight_orbit(0.06, seed)
+        sfm.refine_principal_point(rec, {**conf, "final_loss": loss})
+        f, cx, cy = rec.cameras[1].params[:3]
+        errors[loss] = (f / true[0] - 1.0, cy - true[2])
+    # The shipped robust loss holds f within 0.3 % and cy within 2.5 px; squared residuals
+    # let the sliding highlights pull f 0.6-0.9 % short and cy 7-10 px down.
+    assert abs(errors["cauchy"][0]) < 0.003 and abs(errors["cauchy"][1]) < 2.5
+    assert abs(errors["trivial"][0]) > 0.006 and abs(errors["trivial"][1]) > 6.0

@@ -56,6 +56,8 @@ default_conf = {
     "deterministic": True,
     "ba_function_tolerance": 1e-6,
     "ba_skip_redundant_points": True,
+    "final_loss": "cauchy",
+    "final_loss_scale_px": 0.5,
     "device": "auto",
 }
 
@@ -267,10 +269,17 @@ def map_robustly(
 
 
 def refine_principal_point(rec: pycolmap.Reconstruction, conf: dict) -> None:
-    """Global bundle adjustment of the whole model with f, cx and cy free."""
+    """Global bundle adjustment of the whole model with f, cx and cy free, under the robust
+    ``final_loss`` (scale ``final_loss_scale_px``). Features whose image position moves with
+    the camera (highlights and lamp shadows on the object) are no gross outliers, but under
+    squared residuals they pull f, the principal point and the poses together along the
+    clip's weakest direction: with the true poses held, a clip's f came out 0.03 % off, free
+    1.27 % off at the same reprojection error."""
     opts = pycolmap.BundleAdjustmentOptions()
     opts.refine_principal_point = True
     opts.print_summary = False
+    opts.ceres.loss_function_type = getattr(pycolmap.LossFunctionType, conf["final_loss"].upper())
+    opts.ceres.loss_function_scale = conf["final_loss_scale_px"]
     opts.ceres.solver_options.num_threads = serial_threads(conf)
     opts.ceres.solver_options.function_tolerance = conf["ba_function_tolerance"]
     pycolmap.bundle_adjustment(rec, opts)

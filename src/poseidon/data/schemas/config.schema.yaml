@@ -57,6 +57,8 @@ properties:
       deterministic: {type: boolean}
       ba_function_tolerance: {type: number, minimum: 0}
       ba_skip_redundant_points: {type: boolean}
+      final_loss: {enum: [trivial, soft_l1, cauchy, huber]}
+      final_loss_scale_px: {type: number, exclusiveMinimum: 0}
       device: {enum: [auto, cpu, cuda]}
     additionalProperties: false
   undistort:
