@@ -3,6 +3,7 @@ the retrieval index (PCA, visual words, tf-idf)."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import subprocess
@@ -121,6 +122,20 @@ def test_built_set_is_complete_and_reused(barrel, small_set):
         assert tid in ids[:2] and scores[0] == pytest.approx(1.0, abs=1e-5)
     folder, built = tp.ensure_templates(barrel, SMALL, small_set.parents[1])
     assert folder == small_set and not built
+
+
+def test_set_keeps_its_mesh_when_the_results_move_away_from_the_source(barrel, tmp_path):
+    src = tmp_path / "src" / "barrel.ply"
+    src.parent.mkdir()
+    src.write_bytes(barrel.mesh_path.read_bytes())
+    moved = dataclasses.replace(barrel, mesh_path=src)
+    folder, built = tp.ensure_templates(moved, SMALL, tmp_path / "results")
+    assert built
+    src.unlink()
+    mesh = tp.load_templates(folder).load_mesh()
+    want = trimesh.load(barrel.mesh_path, force="mesh", process=False)
+    assert mesh.faces.shape == want.faces.shape
+    assert np.abs(np.asarray(mesh.vertices) - want.vertices).max() < 1e-6
 
 
 def test_pca_vocabulary_and_tfidf_on_known_clusters():

@@ -63,6 +63,8 @@ default_conf = {
 _DEPTH_UNIT_M = 1e-3
 """Depth PNGs are uint16 millimetres."""
 _MAX_FIT_SAMPLES = 100_000
+MESH_COPY = "mesh.ply"
+"""The set's own copy of the mesh it was rendered from (the key holds its bytes' hash)."""
 
 
 def make_conf(conf: Mapping | None = None) -> dict:
@@ -130,10 +132,14 @@ class TemplateSet:
         return self.meta["conf"]
 
     def load_mesh(self):
-        """The CAD mesh the templates were rendered from (meters)."""
+        """The CAD mesh the templates were rendered from (meters): the set's own copy, so a
+        results folder that is moved or copied to another machine keeps working; sets built
+        before the copy existed read the source file they name."""
         import trimesh
 
-        return trimesh.load(self.meta["mesh"], force="mesh", process=False)
+        own = self.root / MESH_COPY
+        path = own if own.is_file() else self.meta["mesh"]
+        return trimesh.load(path, force="mesh", process=False)
 
     def template_rows(self, template_id: int) -> np.ndarray:
         """Indices of the descriptors of one template."""
@@ -225,6 +231,7 @@ def build_templates(
             f"{len(cams)} templates, {len(desc)} patches, index in {timing['index_s']:.0f} s",
             file=log,
         )
+    cad.load_mesh().export(out / MESH_COPY)
     np.savez(
         out / "features.npz",
         descriptors=desc.astype(np.float16),
@@ -247,6 +254,7 @@ def build_templates(
             "units": "m",
             "model": cad.name,
             "mesh": str(cad.mesh_path),
+            "mesh_copy": MESH_COPY,
             "diameter_m": cad.diameter_bop_m,
             # Mean area the object covers, in m^2 at its range: turns a mask's size into a range.
             "mean_area_m2": float(np.mean(areas)),
