@@ -11,6 +11,12 @@ dives:
 # Folder that receives every output: results/<dive>/<object>/... and results/summary.csv.
 results_dir: results
 
+# Folder of the template sets (one per CAD model and template settings, named by a hash of the
+# mesh bytes and the settings). Rendering them is the slowest start of a first run; point this
+# at one folder to share them between dives, surveys and results folders (null:
+# <results_dir>/templates). Two runs must not build the same set at the same time.
+templates_dir: null
+
 # Registry of CAD models (meters); objects.csv's cad_model names one of its entries.
 cad_registry: resources/cad/models.yaml
 

@@ -3,8 +3,9 @@
 One synthetic dive holds the integration clip and copies of it broken in the ways a survey's
 files break (a wrong CAD name, coordinates mistyped, a frame cut short, too few or black
 frames ...), with objects.csv saved as Excel saves it (byte-order mark, CRLF). The real
-workflow runs once; the good object's depth is also the second run from scratch of the
-integration clip (determinism: within 1 mm of conftest's ``integration`` run).
+workflow runs once, on the template sets of conftest's ``integration`` run (``templates_dir``:
+they are not built again); the good object's depth is also the second run from scratch of the
+integration clip but for those sets (determinism: within 1 mm of that run).
 """
 
 from __future__ import annotations
@@ -84,7 +85,12 @@ def test_broken_objects_keep_their_rows_and_the_good_one_finishes(tmp_path, inte
     lines = [",".join(good)] + [",".join(str(r[k]) for k in good) for r in rows]
     (dive / "objects.csv").write_bytes(b"\xef\xbb\xbf" + "\r\n".join(lines).encode() + b"\r\n")
 
-    out = run_workflow(tmp_path, dive, **INTEGRATION_CONFIG)
+    first_dive, first_out = integration
+    shared = first_out / "templates"
+    built = {p: p.stat().st_mtime_ns for p in shared.glob("*/*/templates.json")}
+    out = run_workflow(tmp_path, dive, **INTEGRATION_CONFIG, templates_dir=str(shared))
+    assert built and {p: p.stat().st_mtime_ns for p in shared.glob("*/*/templates.json")} == built
+    assert not (out / "templates").exists(), "the shared sets were built again"
     with open(out / "broken" / "burial.csv", newline="") as fh:
         table = {row["object_id"]: row for row in csv.DictReader(fh)}
     assert set(table) == {r["object_id"] for r in rows}
@@ -97,7 +103,6 @@ def test_broken_objects_keep_their_rows_and_the_good_one_finishes(tmp_path, inte
     assert "'object_id'" in table["../../x"]["status"]
     assert not (tmp_path / "x").exists() and not (out.parent / "x").exists()
 
-    first_dive, first_out = integration
     oid = good["object_id"]
     frames = sorted((first_dive / oid / "frames").iterdir())
     assert [p.read_bytes() for p in frames] == [

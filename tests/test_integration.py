@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from conftest import run_workflow
+from conftest import INTEGRATION_CONFIG, run_workflow
 from poseidon.synth import generate_dive
 
 
@@ -28,7 +28,7 @@ def test_small_object_end_to_end_burial_error(integration):
 
 
 @pytest.mark.slow
-def test_object_whose_clip_cannot_be_reconstructed_keeps_its_row(tmp_path):
+def test_object_whose_clip_cannot_be_reconstructed_keeps_its_row(tmp_path, integration):
     dive = generate_dive(
         tmp_path / "dive", seed=5, n_objects=1, difficulty="easy", n_frames=6, width=320,
         height=180, models=["barrel"], name="broken",
@@ -37,10 +37,8 @@ def test_object_whose_clip_cannot_be_reconstructed_keeps_its_row(tmp_path):
     rng = np.random.default_rng(0)
     for frame in (obj / "frames").iterdir():
         cv2.imwrite(str(frame), rng.integers(0, 256, (180, 320, 3), np.uint8))
-    out = run_workflow(
-        tmp_path, dive, evaluate={"vsd": False},
-        templates={"n_viewpoints": 12, "n_inplane": 4, "n_words": 16},
-    )  # fmt: skip
+    shared = integration[1] / "templates"  # the barrel's set is there: not built again
+    out = run_workflow(tmp_path, dive, **INTEGRATION_CONFIG, templates_dir=str(shared))
     burial = json.loads((out / "broken" / obj.name / "burial.json").read_text())
     assert burial["status"].startswith("sfm: ") and "no image pair" in burial["status"]
     with open(out / "broken" / "burial.csv", newline="") as fh:

@@ -1,9 +1,10 @@
 """A run killed in the middle of a stage resumes where it stopped.
 
-The integration clip runs once uninterrupted (conftest's ``integration``) and once killed
-while dense is running (the job frozen, SIGTERM to Snakemake, SIGKILL to the job), then
-restarted with ``--rerun-incomplete``: the jobs that had finished must not run again, and
-the burial depth must be the uninterrupted run's (within 1 mm).
+The integration clip runs once uninterrupted (conftest's ``integration``) and once, on that
+run's template sets (``templates_dir``), killed while dense is running (the job frozen,
+SIGTERM to Snakemake, SIGKILL to the job), then restarted with ``--rerun-incomplete``: the
+jobs that had finished must not run again, and the burial depth must be the uninterrupted
+run's (within 1 mm).
 """
 
 from __future__ import annotations
@@ -77,7 +78,8 @@ def _kill_during(proc: subprocess.Popen, script: str, timeout: float = 900) -> N
 @pytest.mark.slow
 def test_killed_run_resumes_with_only_the_unfinished_jobs(integration, tmp_path):
     dive, done = integration
-    cmd, out = workflow_command(tmp_path, [dive], **INTEGRATION_CONFIG)
+    shared = str(done / "templates")  # the uninterrupted run's sets: not built again
+    cmd, out = workflow_command(tmp_path, [dive], **INTEGRATION_CONFIG, templates_dir=shared)
     cmd.append("--rerun-incomplete")
     with open(tmp_path / "first.log", "w+") as log:
         proc = subprocess.Popen(

@@ -172,6 +172,8 @@ def test_rule_shares_one_set_per_model_and_refuses_clashing_names(barrel, tmp_pa
     assert rule.folder(NS(dive="d1", object="a")) == f"res/templates/barrel/{key}"
     assert rule.folder(NS(dive="d2", object="b")) == rule.folder(NS(dive="d1", object="a"))
     assert rule.mesh(NS(model="barrel")) == str(barrel.mesh_path)
+    shared = dag.TemplateRule(SMALL, "res", dives, "/data/sets")
+    assert shared.folder(NS(dive="d2", object="b")) == f"/data/sets/barrel/{key}"
     other = tmp_path / "barrel.ply"
     other.write_bytes(barrel.mesh_path.read_bytes())
     with pytest.raises(ValueError, match="stands for two meshes"):

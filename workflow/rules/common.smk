@@ -101,7 +101,8 @@ def get_camera(wildcards):
 # rule reads.
 SEGMENT = SegmentRule(config["segment"], RESULTS, DIVES, config["cad_registry"])
 # Input functions of pose.smk: the template set of each CAD model, keyed by its settings.
-TEMPLATES = TemplateRule(config["templates"], RESULTS, DIVES)
+TEMPLATES_DIR = config.get("templates_dir") or f"{RESULTS}/templates"
+TEMPLATES = TemplateRule(config["templates"], RESULTS, DIVES, TEMPLATES_DIR)
 
 
 def get_dive_report(wildcards):

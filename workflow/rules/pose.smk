@@ -9,11 +9,11 @@ rule templates:
     input:
         mesh=TEMPLATES.mesh,
     output:
-        templates=directory(f"{RESULTS}/templates/{{model}}/{{key}}"),
+        templates=directory(f"{TEMPLATES_DIR}/{{model}}/{{key}}"),
     log:
-        f"{RESULTS}/templates/{{model}}/logs/templates-{{key}}.log",
+        f"{TEMPLATES_DIR}/{{model}}/logs/templates-{{key}}.log",
     benchmark:
-        f"{RESULTS}/templates/{{model}}/benchmarks/templates-{{key}}.tsv"
+        f"{TEMPLATES_DIR}/{{model}}/benchmarks/templates-{{key}}.tsv"
     # Runs first (every object's coarse_pose waits for it), on one thread: the renders and
     # features run on one (112 s alone at --cores 1, 119 s given 2 threads on the survey bench).
     priority: 10

@@ -85,7 +85,8 @@ class SegmentRule:
 
 class TemplateRule:
     """Input functions of the templates and coarse_pose rules: one template set per CAD model
-    of the configured dives, at ``<results>/templates/<model>/<key>``.
+    of the configured dives, at ``<root>/<model>/<key>`` (``root``: the config's
+    ``templates_dir``, by default ``<results>/templates``).
 
     Keys are computed once, when the Snakefile is read. The backend is checked when the DAG
     first asks for a set that is not there or for an object without hypotheses.json: missing
@@ -93,9 +94,10 @@ class TemplateRule:
     still run.
     """
 
-    def __init__(self, section: Mapping, results: str, dives: Mapping):
+    def __init__(self, section: Mapping, results: str, dives: Mapping, root: str | None = None):
         self.section = make_conf(section)
         self.results = results
+        self.root = root or f"{results}/templates"
         self.dives = dives
         self.meshes: dict[str, str] = {}
         for dive in dives.values():
@@ -110,7 +112,7 @@ class TemplateRule:
         self._checked = False
 
     def _path(self, model: str) -> str:
-        return f"{self.results}/templates/{model}/{self.keys[model]}"
+        return f"{self.root}/{model}/{self.keys[model]}"
 
     def check(self) -> None:
         """MissingModelError (``templates: ...``) if the backend's weights are absent; once."""

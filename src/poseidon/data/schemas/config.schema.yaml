@@ -7,6 +7,9 @@ properties:
     type: array
     items: {type: string, minLength: 1}
     minItems: 1
+  templates_dir:
+    description: Folder of the template sets, shared between runs (null for results_dir/templates).
+    type: [string, "null"]
   results_dir:
     description: Folder that receives every output.
     type: string
