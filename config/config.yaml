@@ -441,6 +441,11 @@ burial:
       # lever (10 % of the visible height per 10 %); what stays is the risk that the
       # similarity slid: 1 cm per 10 %. Not fitted (its prior).
       size_mismatch: 0.1
+      # 1 - median IoU of the final pose's silhouette (the CAD above the floor) with the masks.
+      # Recorded, no weight yet: not fitted (hard dives' masks are 0.7-0.8 Dice themselves).
+      # Where ICP's move raises that IoU over the monocular poses' by 0.1 or more, the
+      # icp_depth_change term above counts for nothing (poseidon.aggregate.confidence).
+      silhouette_miss: 0.0
     threshold_m: 0.107
   # Random seed of the plane RANSAC and the bootstrap.
   seed: 0

@@ -79,6 +79,8 @@ def aggregate(p: dict, segmentation: Path | None = None) -> dict:
         cameras=p["cameras"],
         burial=p["burial"],
         cad=p["cad"],
+        masks=p["masks"],
+        masks_dir=Path(p["masks"]).parent / "masks",
     )
 
 

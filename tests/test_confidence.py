@@ -259,3 +259,16 @@ def test_a_cad_held_up_where_the_cameras_saw_nothing_is_flagged_with_the_shipped
     assert not score(held_up, without)["low_confidence"]
     monocular = {**held_up, "icp_refined": False}
     assert terms(monocular)["cad_mostly_unseen"] == 0.0
+
+
+def test_an_icp_move_the_masks_confirm_stops_counting_against_the_object():
+    conf = {"weights": {"icp_depth_change": 1.0}, "threshold_m": 0.1}
+    moved = {**EVIDENCE, "icp_depth_change_m": -0.2}
+    confirmed = {**moved, "silhouette_iou": 0.82, "silhouette_iou_monocular": 0.55}
+    assert predicted_error(confirmed, conf) == pytest.approx(0.0)
+    partly = {**moved, "silhouette_iou": 0.82, "silhouette_iou_monocular": 0.77}
+    assert predicted_error(partly, conf) == pytest.approx(0.1)  # half of the 0.1 gain
+    worse = {**moved, "silhouette_iou": 0.5, "silhouette_iou_monocular": 0.8}
+    assert predicted_error(worse, conf) == pytest.approx(0.2)
+    assert predicted_error(moved, conf) == pytest.approx(0.2)  # no silhouettes: in full
+    assert terms(confirmed)["silhouette_miss"] == pytest.approx(0.18)

@@ -123,7 +123,8 @@ EVIDENCE_KEYS = {
     "scale_rel_std", "scale_depth_sigma_m", "rotation_inlier_fraction", "rotation_spread_rad",
     "camera_height_m", "floor_coverage", "cad_seen_fraction", "cloud_fit_fraction",
     "cloud_fit_rmse_m", "cloud_size_ratio", "silhouette_fit_median", "frames_registered_fraction",
-    "plane_rmse_m", "plane_inlier_fraction",
+    "plane_rmse_m", "plane_inlier_fraction", "silhouette_iou", "silhouette_iou_monocular",
+    "silhouette_frames",
 }  # fmt: skip
 
 
@@ -144,6 +145,7 @@ def test_burial_json_holds_evidence_interval_and_flag(dive):
     # a clean object: floor all round, the cloud on the posed CAD, 6 frames agreeing
     assert e["floor_coverage"] == 1.0 and e["cloud_fit_fraction"] > 0.95
     assert e["n_inlier_frames"] == 6 and e["depth_spread_m"] < 0.03
+    assert e["silhouette_frames"] == 6  # every frame has its mask
     assert e["camera_height_m"] == pytest.approx(1.8, abs=0.02)  # views() puts them at 1.8 m
     assert e["cloud_size_ratio"] == pytest.approx(1.0, abs=0.02)  # the true scale
     lo, hi = b["burial_depth_interval_m"]

@@ -58,6 +58,8 @@ rule burial:
         scale=f"{RESULTS}/{{dive}}/{{object}}/scale.json",
         scaled=f"{RESULTS}/{{dive}}/{{object}}/scaled",
         cameras=f"{RESULTS}/{{dive}}/{{object}}/cameras.json",
+        masks=f"{RESULTS}/{{dive}}/{{object}}/masks.json",
+        masks_dir=f"{RESULTS}/{{dive}}/{{object}}/masks",
         mesh=get_cad_mesh,
     output:
         burial=f"{RESULTS}/{{dive}}/{{object}}/burial.json",

@@ -23,12 +23,14 @@ from poseidon.aggregate.measures import (
     oriented_height,
     sized_in,
 )
+from poseidon.aggregate.silhouette import silhouette_fit
 from poseidon.core.config import merge_conf
 from poseidon.core.io import read_json, upstream_status, write_json
 from poseidon.core.ply import read_points
 from poseidon.geometry.plane import fit_plane, floor_frame, orient_towards
 from poseidon.geometry.transforms import invert
 from poseidon.inputs.cad import CadModel, cad_for
+from poseidon.reconstruct.segment_cloud import load_masks
 
 default_conf = {
     "plane_threshold_m": 0.05,
@@ -65,12 +67,15 @@ def run(
     cameras: Path,
     burial: Path,
     cad: dict | CadModel,
+    masks: Path | None = None,
+    masks_dir: Path | None = None,
     conf: dict | None = None,
 ) -> dict:
     """The burial stage: the plane of the floor around the object (``scaled``: the scaled
     clouds and cameras), the burial measures of the posed CAD (``pose``), the evidence and
     confidence, to ``burial`` (burial.json); returns its content. ``cameras`` is the unscaled
-    cameras.json (registered and failed frames), ``scale`` the scale.json."""
+    cameras.json (registered and failed frames), ``scale`` the scale.json, ``masks`` the
+    masks.json next to ``masks_dir`` (without them the silhouette evidence is None)."""
     conf = merge_conf(default_conf, conf, "burial")
     cad = cad_for(cad)
     pose_json, scaled_dir, out_json = pose, scaled, burial
@@ -137,7 +142,20 @@ def run(
         sizing = {k: sized.get(k) for k in ("applied", "ratio")}
         sizing["reason"] = sized.get("reason", "pose.json has no size correction")
         sizing["burial_depth_rigid_m"] = rigid_depth
+        bare, _ = trimesh.sample.sample_surface(mesh, 3000, seed=conf["seed"])
+        shown = {} if masks is None else load_masks(masks, masks_dir, scaled["frames"])
+        fit = silhouette_fit(
+            bare,
+            {
+                "silhouette_iou": T_obj2world,
+                "silhouette_iou_monocular": pose.get("T_obj2world_monocular", T_obj2world),
+            },
+            T_floor2world,
+            scaled["frames"],
+            shown,
+        )
         evidence.update(
+            **fit,
             frames_registered_fraction=n_reg / max(n_all, 1),
             plane_rmse_m=plane.rmse,
             plane_inlier_fraction=plane_fraction,

@@ -49,9 +49,29 @@ def _mostly_unseen(e: Mapping) -> float:
     return max(1.0 - e["cad_seen_fraction"] - CAD_UNSEEN_KNEE, 0.0)
 
 
+SILHOUETTE_GAIN = 0.1
+"""Gain in the median silhouette IoU (final pose against the monocular consensus) at which
+a depth change by ICP no longer counts against the object: ICP then moved the CAD to where
+the masks of the frames see it, repairing a monocular range error (at hard difficulty the
+scale, and with it every monocular range, is often 10-30 % off). A shift of a tenth of the
+object's size at a few metres costs about 0.1-0.2 of IoU, so a gain of 0.1 is a move the
+images confirm, not mask noise (both poses are scored on the same masks)."""
+
+
+def _icp_depth_change(e: Mapping) -> float:
+    """|depth change by ICP|, scaled down linearly to 0 as ICP improves the silhouette fit
+    by up to :data:`SILHOUETTE_GAIN` (in full without the silhouette evidence, or where ICP
+    made the fit worse)."""
+    change = abs(e["icp_depth_change_m"])
+    final, mono = e.get("silhouette_iou"), e.get("silhouette_iou_monocular")
+    if final is None or mono is None:
+        return change
+    return change * min(max(1.0 - (final - mono) / SILHOUETTE_GAIN, 0.0), 1.0)
+
+
 TERMS = {
     "depth_spread": lambda e: e["depth_spread_m"],
-    "icp_depth_change": lambda e: abs(e["icp_depth_change_m"]),
+    "icp_depth_change": _icp_depth_change,
     "scale_depth_sigma": lambda e: e["scale_depth_sigma_m"],
     "plane_rmse": lambda e: e["plane_rmse_m"],
     "floor_gap": lambda e: 1.0 - e["floor_coverage"],
@@ -62,6 +82,7 @@ TERMS = {
     "rotation_outliers": lambda e: 1.0 - e["rotation_inlier_fraction"],
     "scale_outliers": lambda e: 1.0 - e["scale_inlier_fraction"],
     "size_mismatch": lambda e: abs(e["cloud_size_ratio"] - 1.0),
+    "silhouette_miss": lambda e: 1.0 - e["silhouette_iou"],
 }
 """Each term from burial.json's ``evidence`` (meters, or a fraction in [0, 1])."""
 
@@ -79,6 +100,7 @@ CONFIDENCE_CONF = {
         "rotation_outliers": 0.0,
         "scale_outliers": 0.1,
         "size_mismatch": 0.1,
+        "silhouette_miss": 0.0,
     },
     "threshold_m": 0.13,
 }
@@ -90,7 +112,9 @@ after ICP on hard synthetic dives left 0.55-0.86 of it), as much per tenth of th
 unseen beyond 0.7 of it, 10 cm for a scale fitted on
 none of the hypotheses, 0.1 m per unit of size mismatch (a cloud 10 % too big for the CAD is a
 scale 10 % off; the burial stage reads the depth at the object's own size, so what is left is
-the risk that the similarity slid, 1 cm per 10 %).
+the risk that the similarity slid, 1 cm per 10 %); the silhouette's miss (1 - IoU) is
+recorded with no weight until a calibration on dives with the evidence gives it one (the
+masks of hard dives are themselves 0.7-0.8 Dice, so its level alone says little).
 config.yaml holds the fitted values the workflow uses."""
 
 
