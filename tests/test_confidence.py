@@ -213,6 +213,8 @@ def half_buried_drum():
         "scale_inlier_fraction": 0.8,
         "cloud_size_ratio": 1.02,
         "icp_refined": True,
+        "silhouette_iou": 0.8,
+        "silhouette_iou_monocular": 0.8,
     }
     return surface, T_true, cloud, clean
 
@@ -271,4 +273,9 @@ def test_an_icp_move_the_masks_confirm_stops_counting_against_the_object():
     worse = {**moved, "silhouette_iou": 0.5, "silhouette_iou_monocular": 0.8}
     assert predicted_error(worse, conf) == pytest.approx(0.2)
     assert predicted_error(moved, conf) == pytest.approx(0.2)  # no silhouettes: in full
+    # ICP moved the right way and stopped short: a gain, but a final fit below the knee
+    short = {**moved, "silhouette_iou": 0.6, "silhouette_iou_monocular": 0.35}
+    assert predicted_error(short, conf) == pytest.approx(0.2)
     assert terms(confirmed)["silhouette_miss"] == pytest.approx(0.18)
+    assert terms(confirmed)["silhouette_poor"] == 0.0
+    assert terms(short)["silhouette_poor"] == pytest.approx(0.05)

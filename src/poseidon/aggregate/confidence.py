@@ -51,22 +51,41 @@ def _mostly_unseen(e: Mapping) -> float:
 
 SILHOUETTE_GAIN = 0.1
 """Gain in the median silhouette IoU (final pose against the monocular consensus) at which
-a depth change by ICP no longer counts against the object: ICP then moved the CAD to where
-the masks of the frames see it, repairing a monocular range error (at hard difficulty the
-scale, and with it every monocular range, is often 10-30 % off). A shift of a tenth of the
-object's size at a few metres costs about 0.1-0.2 of IoU, so a gain of 0.1 is a move the
-images confirm, not mask noise (both poses are scored on the same masks)."""
+a depth change by ICP no longer counts against the object, where the final silhouette also
+fits (:data:`SILHOUETTE_KNEE`): ICP then moved the CAD to where the masks see it, repairing a
+monocular range error (at hard difficulty the scale, and with it every monocular range, is
+often 10-30 % off; one hard mousetrap's 47 cm monocular error went to 1.4 cm). A shift of a
+tenth of the object's size at a few metres costs about 0.15 of IoU (tests/test_silhouette.py),
+so a gain of 0.1 is a move the images confirm, not mask noise: both poses are scored on the
+same masks. A gain alone is not enough: ICP often moves the right way and stops short (four
+hard mousetraps gained 0.10-0.25 and were still 10-22 cm off, at IoU 0.56-0.63)."""
+
+SILHOUETTE_KNEE = 0.65
+"""Median silhouette IoU below which the final pose does not fit the masks: the objects
+within 5 cm of the truth on hard synthetic dives, whose masks are convex hulls of a
+segmentation of 0.76 mean Dice, reached 0.67-0.85; those more than 10 cm off 0.56-0.63."""
+
+
+def _silhouette_fits(e: Mapping) -> bool:
+    iou = e.get("silhouette_iou")
+    return iou is not None and iou >= SILHOUETTE_KNEE
 
 
 def _icp_depth_change(e: Mapping) -> float:
     """|depth change by ICP|, scaled down linearly to 0 as ICP improves the silhouette fit
-    by up to :data:`SILHOUETTE_GAIN` (in full without the silhouette evidence, or where ICP
-    made the fit worse)."""
+    by up to :data:`SILHOUETTE_GAIN`, where the final silhouette fits; in full otherwise
+    (no silhouette evidence, a poor final fit, or a move that made the fit worse)."""
     change = abs(e["icp_depth_change_m"])
-    final, mono = e.get("silhouette_iou"), e.get("silhouette_iou_monocular")
-    if final is None or mono is None:
+    mono = e.get("silhouette_iou_monocular")
+    if mono is None or not _silhouette_fits(e):
         return change
-    return change * min(max(1.0 - (final - mono) / SILHOUETTE_GAIN, 0.0), 1.0)
+    gain = e["silhouette_iou"] - mono
+    return change * min(max(1.0 - gain / SILHOUETTE_GAIN, 0.0), 1.0)
+
+
+def _silhouette_poor(e: Mapping) -> float:
+    """How far the final silhouette IoU falls short of :data:`SILHOUETTE_KNEE`."""
+    return max(SILHOUETTE_KNEE - e["silhouette_iou"], 0.0)
 
 
 TERMS = {
@@ -83,6 +102,7 @@ TERMS = {
     "scale_outliers": lambda e: 1.0 - e["scale_inlier_fraction"],
     "size_mismatch": lambda e: abs(e["cloud_size_ratio"] - 1.0),
     "silhouette_miss": lambda e: 1.0 - e["silhouette_iou"],
+    "silhouette_poor": _silhouette_poor,
 }
 """Each term from burial.json's ``evidence`` (meters, or a fraction in [0, 1])."""
 
@@ -101,6 +121,7 @@ CONFIDENCE_CONF = {
         "scale_outliers": 0.1,
         "size_mismatch": 0.1,
         "silhouette_miss": 0.0,
+        "silhouette_poor": 1.0,
     },
     "threshold_m": 0.13,
 }
@@ -112,9 +133,9 @@ after ICP on hard synthetic dives left 0.55-0.86 of it), as much per tenth of th
 unseen beyond 0.7 of it, 10 cm for a scale fitted on
 none of the hypotheses, 0.1 m per unit of size mismatch (a cloud 10 % too big for the CAD is a
 scale 10 % off; the burial stage reads the depth at the object's own size, so what is left is
-the risk that the similarity slid, 1 cm per 10 %); the silhouette's miss (1 - IoU) is
-recorded with no weight until a calibration on dives with the evidence gives it one (the
-masks of hard dives are themselves 0.7-0.8 Dice, so its level alone says little).
+the risk that the similarity slid, 1 cm per 10 %); 10 cm per tenth of silhouette IoU below
+:data:`SILHOUETTE_KNEE`, as for the unexplained cloud; the silhouette's whole miss (1 - IoU)
+with no weight (a mask's own error is in it).
 config.yaml holds the fitted values the workflow uses."""
 
 
