@@ -101,8 +101,10 @@ def get_camera(wildcards):
 # rule reads.
 SEGMENT = SegmentRule(config["segment"], RESULTS, DIVES, config["cad_registry"])
 # Input functions of pose.smk: the template set of each CAD model, keyed by its settings.
-TEMPLATES_DIR = config.get("templates_dir") or f"{RESULTS}/templates"
-TEMPLATES = TemplateRule(config["templates"], RESULTS, DIVES, TEMPLATES_DIR)
+TEMPLATES = TemplateRule(
+    config["templates"], RESULTS, DIVES, config.get("templates_dir")
+)
+TEMPLATES_DIR = TEMPLATES.root
 
 
 def get_dive_report(wildcards):
