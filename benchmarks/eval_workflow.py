@@ -118,6 +118,8 @@ def rerun_aggregation(
         cameras=res / "cameras.json",
         burial=out / "burial.json",
         cad=cad,
+        masks=res / "masks.json",
+        masks_dir=res / "masks",
         conf=conf["burial"],
     )
     return evaluate.run(

@@ -263,6 +263,7 @@ def test_uncertainty_over_frame_subsets_reaches_the_table(dive, tmp_path):
     out = uncertainty.run(
         hypotheses=a["hypotheses"], cameras=a["cameras"],
         cloud_object=a["clouds"]["cloud_object"], cloud_floor=a["clouds"]["cloud_floor"],
+        masks=a["masks"], masks_dir=a["masks"].parent / "masks",
         uncertainty=tmp_path / "u.json", cad=a["cad"], conf=conf, stages=stages,
     )  # fmt: skip
     assert out["status"] == "ok" and out["n_ok"] == 3 and len(out["subsets"]) == 3

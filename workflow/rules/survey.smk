@@ -83,6 +83,8 @@ rule uncertainty:
         cameras=f"{RESULTS}/{{dive}}/{{object}}/cameras.json",
         cloud_object=f"{RESULTS}/{{dive}}/{{object}}/cloud_object.ply",
         cloud_floor=f"{RESULTS}/{{dive}}/{{object}}/cloud_floor.ply",
+        masks=f"{RESULTS}/{{dive}}/{{object}}/masks.json",
+        masks_dir=f"{RESULTS}/{{dive}}/{{object}}/masks",
         mesh=get_cad_mesh,
     output:
         uncertainty=f"{RESULTS}/{{dive}}/{{object}}/uncertainty.json",

@@ -67,15 +67,15 @@ def run(
     cameras: Path,
     burial: Path,
     cad: dict | CadModel,
-    masks: Path | None = None,
-    masks_dir: Path | None = None,
+    masks: Path,
+    masks_dir: Path,
     conf: dict | None = None,
 ) -> dict:
     """The burial stage: the plane of the floor around the object (``scaled``: the scaled
     clouds and cameras), the burial measures of the posed CAD (``pose``), the evidence and
     confidence, to ``burial`` (burial.json); returns its content. ``cameras`` is the unscaled
     cameras.json (registered and failed frames), ``scale`` the scale.json, ``masks`` the
-    masks.json next to ``masks_dir`` (without them the silhouette evidence is None)."""
+    masks.json next to ``masks_dir`` (the silhouette evidence)."""
     conf = merge_conf(default_conf, conf, "burial")
     cad = cad_for(cad)
     pose_json, scaled_dir, out_json = pose, scaled, burial
@@ -143,7 +143,7 @@ def run(
         sizing["reason"] = sized.get("reason", "pose.json has no size correction")
         sizing["burial_depth_rigid_m"] = rigid_depth
         bare, _ = trimesh.sample.sample_surface(mesh, 3000, seed=conf["seed"])
-        shown = {} if masks is None else load_masks(masks, masks_dir, scaled["frames"])
+        shown = load_masks(masks, masks_dir, scaled["frames"])
         fit = silhouette_fit(
             bare,
             {

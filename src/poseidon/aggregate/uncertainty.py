@@ -61,6 +61,8 @@ def run(
     cameras: Path,
     cloud_object: Path,
     cloud_floor: Path,
+    masks: Path,
+    masks_dir: Path,
     uncertainty: Path,
     cad: dict | CadModel,
     conf: dict | None = None,
@@ -69,7 +71,8 @@ def run(
     """The uncertainty stage: scale, refine_pose and burial on ``n_subsets`` random subsets of
     the frames, the spread of the burial measures to ``uncertainty`` (uncertainty.json);
     returns its content. ``stages`` holds the ``scale``, ``refine_pose`` and ``burial``
-    settings (those of the main run, so the spread is that of the frames alone).
+    settings (those of the main run, so the spread is that of the frames alone); ``masks``
+    (masks.json next to ``masks_dir``) go to burial as in the main run.
     """
     conf = merge_conf(default_conf, conf, "uncertainty")
     cad = cad_for(cad)
@@ -118,6 +121,8 @@ def run(
                 cameras=d / "cameras.json",
                 burial=d / "burial.json",
                 cad=cad,
+                masks=masks,
+                masks_dir=masks_dir,
                 conf=stage_confs.get("burial"),
             )
             runs.append({"frames": keep, "status": b["status"], **{k: b.get(k) for k in MEASURES}})
