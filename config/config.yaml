@@ -405,7 +405,8 @@ burial:
   # Fitted by benchmarks/calibrate_confidence.py --with-no-icp on hard seeds 0-4 (2 objects
   # each, ICP on and off: 20 objects), each weight shrunk towards its prior, the threshold 0.8
   # of the lowest predicted error of an object more than 10 cm off; reported on hard seeds
-  # 5-9 and normal seeds 0-9: benchmarks/figures/calibrate_confidence-silhouette-*.json.
+  # 5-9 and normal seeds 0-9: benchmarks/figures/calibrate_confidence-silhouette-c08169f.json
+  # (its no-ICP reruns lacked the silhouette evidence: see the README).
   confidence:
     weights:
       # Robust std of the depths of the inlier hypotheses (m per m).
