@@ -2,10 +2,13 @@
 
 Reads every labelled object's ``burial.json`` (its evidence) and ``metrics.json`` (its true
 burial error) under the ``results/`` of eval_workflow.py ``--work`` folders (with
-``--with-no-icp`` also the ``no_icp/`` reruns there): one set to fit on, another (other seeds)
-to report on. Fits the score's non-negative weights by least squares of the predicted error on
-the true |error|, each shrunk towards its prior, poseidon.aggregate.confidence's default (few
-objects fail, so the data alone cannot pin nine weights), then the flag threshold: the lowest
+``--fit-no-icp`` also the ``no_icp/`` reruns there): one set to fit on, another (other seeds)
+to report on, its ICP-on objects and (``--report-no-icp``) its no-ICP reruns apart. Fitting on
+the ICP-on objects alone fits the score the default workflow uses; the no-ICP reruns then say
+how far it carries over to ``refine.icp: false``. Fits the score's non-negative weights by
+least squares of the predicted error on the true |error|, each shrunk towards its prior,
+poseidon.aggregate.confidence's default (few objects fail, so the data alone cannot pin nine
+weights), then the flag threshold: the lowest
 predicted error among the fitted objects whose error exceeds ``--bad`` (10 cm), less
 ``--margin``, so that each is flagged.
 Prints and writes, for both sets: the recall of errors above ``--bad``, the share of flagged
@@ -13,7 +16,7 @@ objects whose error is below ``--good`` (5 cm), the mean error of the unflagged 
 often the burial depth interval holds the true depth.
 
     .venv/bin/python benchmarks/calibrate_confidence.py --fit /tmp/ev-a --report /tmp/ev-b \\
-        --json benchmarks/figures/calibrate_confidence.json
+        --report-no-icp --json benchmarks/figures/calibrate_confidence.json
 """
 
 from __future__ import annotations
@@ -35,10 +38,13 @@ REPO = Path(__file__).resolve().parents[1]
 NAMES = list(TERMS)
 
 
-def collect(works: list[Path], with_no_icp: bool) -> tuple[list[dict], int]:
+def collect(works: list[Path], no_icp: bool, icp: bool = True) -> tuple[list[dict], int]:
     """Labelled objects with a burial estimate (terms, error, estimate, truth, bootstrap
-    std), and how many labelled objects had none (they are flagged by definition)."""
-    patterns = ["*/*/metrics.json"] + (["*/*/no_icp/metrics.json"] if with_no_icp else [])
+    std), and how many labelled objects had none (they are flagged by definition): the
+    workflow's own (``icp``) and the ``no_icp/`` reruns (``no_icp``)."""
+    patterns = (["*/*/metrics.json"] if icp else []) + (
+        ["*/*/no_icp/metrics.json"] if no_icp else []
+    )
     out, failed = [], 0
     for work in works:
         for pattern in patterns:
@@ -111,7 +117,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--fit", type=Path, nargs="+", required=True, help="work folders")
     parser.add_argument("--report", type=Path, nargs="*", default=[], help="work folders")
-    parser.add_argument("--with-no-icp", action="store_true", help="also the no_icp/ reruns")
+    parser.add_argument("--fit-no-icp", action="store_true", help="fit also on no_icp/ reruns")
+    parser.add_argument(
+        "--report-no-icp", action="store_true", help="report the no_icp/ reruns too, apart"
+    )
     parser.add_argument("--bad", type=float, default=0.10, help="errors to flag (m)")
     parser.add_argument("--good", type=float, default=0.05, help="errors not to flag (m)")
     parser.add_argument("--margin", type=float, default=0.2, help="threshold below the lowest")
@@ -124,7 +133,7 @@ def main() -> None:
     args.z = conf.get("interval_z", BURIAL_CONF["interval_z"])
     prior = np.array([float(CONFIDENCE_CONF["weights"].get(n, 0.0)) for n in NAMES])
 
-    fit_rec, fit_failed = collect(args.fit, args.with_no_icp)
+    fit_rec, fit_failed = collect(args.fit, args.fit_no_icp)
     if len(fit_rec) < 2:
         raise SystemExit(
             f"need 2 or more objects with a burial error to fit on, got {len(fit_rec)}"
@@ -138,7 +147,7 @@ def main() -> None:
     out = {
         "fitted_on": [str(p) for p in args.fit],
         "reported_on": [str(p) for p in args.report],
-        "with_no_icp": args.with_no_icp,
+        "fit_no_icp": args.fit_no_icp,
         "bad_m": args.bad,
         "good_m": args.good,
         "weights": dict(zip(NAMES, w.tolist(), strict=True)),
@@ -149,11 +158,13 @@ def main() -> None:
         "fit": {**figures(fit_rec, pred, threshold, args), "n_failed": fit_failed},
     }
     sets = [("fit", fit_rec, pred)]
-    rep_rec, rep_failed = collect(args.report, args.with_no_icp)
-    if rep_rec:
-        rep_pred = design(rep_rec) @ w
-        out["report"] = {**figures(rep_rec, rep_pred, threshold, args), "n_failed": rep_failed}
-        sets.append(("report", rep_rec, rep_pred))
+    reports = [("report", False)] + ([("report_no_icp", True)] if args.report_no_icp else [])
+    for name, no_icp in reports:
+        rep_rec, rep_failed = collect(args.report, no_icp, icp=not no_icp)
+        if rep_rec:
+            rep_pred = design(rep_rec) @ w
+            out[name] = {**figures(rep_rec, rep_pred, threshold, args), "n_failed": rep_failed}
+            sets.append((name, rep_rec, rep_pred))
     out["objects"] = [
         {"set": name, **r, "predicted_error_m": float(e), "low_confidence": bool(e > threshold)}
         for name, records, p in sets
