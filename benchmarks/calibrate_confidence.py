@@ -8,7 +8,8 @@ the ICP-on objects alone fits the score the default workflow uses; the no-ICP re
 how far it carries over to ``refine.icp: false``. Fits the score's non-negative weights by
 least squares of the predicted error on the true |error|, each shrunk towards its prior,
 poseidon.aggregate.confidence's default (few objects fail, so the data alone cannot pin nine
-weights), then the flag threshold: the lowest
+weights; ``--hold`` keeps a term at its prior where the fit set barely shows it), then the
+flag threshold: the lowest
 predicted error among the fitted objects whose error exceeds ``--bad`` (10 cm), less
 ``--margin``, so that each is flagged.
 Prints and writes, for both sets: the recall of errors above ``--bad``, the share of flagged
@@ -127,6 +128,14 @@ def main() -> None:
     parser.add_argument(
         "--shrink", type=float, default=4.0, help="pull towards the prior (4: the prior counts 4x)"
     )
+    parser.add_argument(
+        "--hold",
+        nargs="*",
+        default=[],
+        choices=NAMES,
+        metavar="TERM",
+        help="terms kept at their prior weight (where no fitted object shows them)",
+    )
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args()
     conf = yaml.safe_load((REPO / "config" / "config.yaml").read_text())["burial"]
@@ -139,7 +148,9 @@ def main() -> None:
             f"need 2 or more objects with a burial error to fit on, got {len(fit_rec)}"
         )
     X, y = design(fit_rec), np.array([r["error_m"] for r in fit_rec])
-    w = fit_weights(X, y, prior, args.shrink)
+    held = np.array([n in args.hold for n in NAMES])
+    w = prior.copy()
+    w[~held] = fit_weights(X[:, ~held], y - X[:, held] @ prior[held], prior[~held], args.shrink)
     pred = X @ w
     big = y > args.bad
     scale = 1.0 - args.margin if big.any() else 1.0 + args.margin
@@ -153,6 +164,7 @@ def main() -> None:
         "weights": dict(zip(NAMES, w.tolist(), strict=True)),
         "prior_weights": dict(zip(NAMES, prior.tolist(), strict=True)),
         "shrink": args.shrink,
+        "held_at_prior": args.hold,
         "config_weights": conf.get("confidence", {}).get("weights"),
         "threshold_m": threshold,
         "fit": {**figures(fit_rec, pred, threshold, args), "n_failed": fit_failed},
