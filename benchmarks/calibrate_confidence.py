@@ -9,9 +9,8 @@ how far it carries over to ``refine.icp: false``. Fits the score's non-negative 
 least squares of the predicted error on the true |error|, each shrunk towards its prior,
 poseidon.aggregate.confidence's default (few objects fail, so the data alone cannot pin nine
 weights; ``--hold`` keeps a term at its prior where the fit set barely shows it), then the
-flag threshold: the lowest
-predicted error among the fitted objects whose error exceeds ``--bad`` (10 cm), less
-``--margin``, so that each is flagged.
+flag threshold: the lowest predicted error among the fitted objects whose error exceeds
+``--bad`` (10 cm), less ``--margin``, so that each is flagged.
 Prints and writes, for both sets: the recall of errors above ``--bad``, the share of flagged
 objects whose error is below ``--good`` (5 cm), the mean error of the unflagged objects and how
 often the burial depth interval holds the true depth.

@@ -402,48 +402,50 @@ burial:
   # Confidence (poseidon.aggregate.confidence): the predicted error (m) is the sum of these weights
   # times their terms; an object whose predicted error exceeds threshold_m is flagged
   # low_confidence, and its confidence 1 / (1 + (error / threshold_m)^2) is below 0.5.
-  # Fitted by benchmarks/calibrate_confidence.py --with-no-icp on hard seeds 0-4 (2 objects
-  # each, ICP on and off: 20 objects), each weight shrunk towards its prior, the threshold 0.8
-  # of the lowest predicted error of an object more than 10 cm off; reported on hard seeds
-  # 5-9 and normal seeds 0-9: benchmarks/figures/calibrate_confidence-silhouette-c08169f.json
-  # (its no-ICP reruns lacked the silhouette evidence: see the README).
+  # Fitted by benchmarks/calibrate_confidence.py --hold cad_mostly_unseen on hard seeds 0-4
+  # (2 objects each, ICP on, as the workflow runs: 10 objects), each weight shrunk towards its
+  # prior, the threshold 0.8 of the lowest predicted error of an object more than 10 cm off;
+  # reported on hard seeds 5-9 and normal seeds 0-9, which the fit never saw:
+  # benchmarks/figures/calibrate_confidence-icp_on-25688ed.json and -icp_on-normal-25688ed.json.
+  # Calibrated for refine_pose.icp: true. With ICP off the flag catches almost nothing (0 of 6
+  # hard objects more than 10 cm off): see the README.
   confidence:
     weights:
       # Robust std of the depths of the inlier hypotheses (m per m).
-      depth_spread: 0.50
+      depth_spread: 0.39
       # |depth after ICP - depth of the monocular poses alone| (m per m).
-      icp_depth_change: 0.41
+      icp_depth_change: 0.44
       # Frame-bootstrap std of the scale times its lever on the depth (m per m).
-      scale_depth_sigma: 1.08
+      scale_depth_sigma: 0.0
       # RMS of the floor plane's inliers (m per m).
-      plane_rmse: 0.081
+      plane_rmse: 0.0
       # Fraction of the 12 sectors around the object without floor points (m per unit).
       floor_gap: 0.05
       # Fraction of object-cloud points farther than support_tol_m from the posed CAD.
-      cloud_unexplained: 0.039
+      cloud_unexplained: 0.015
       # That fraction beyond one half, after ICP (0 without ICP) (m per unit): a right pose
       # leaves 0.16-0.45 of the cloud unexplained on the synthetic dives, most poses more than
       # 10 cm off 0.55-0.86 (ICP settled on part of the cloud or beside it). Prior 10 cm per
       # tenth.
-      cloud_mostly_unexplained: 0.78
+      cloud_mostly_unexplained: 0.84
       # Fraction of the posed CAD above the floor with no cloud point near it.
       cad_unseen: 0.0
       # That fraction beyond 0.7, after ICP (0 without ICP) (m per unit): a flyby sees the
       # near side and the top, 0.12-0.65 of the CAD unseen on the 28 synthetic objects within
       # 5 cm of the truth; more is a CAD held up in the water where the cameras saw none, as
       # when a deeply buried object's visible part is taken for a whole one on the floor (0.79
-      # unseen, 55 cm off, on a hard mousetrap). Its prior, 10 cm per tenth: not fitted (no
-      # object of the fit set had more than 0.71 of its CAD unseen).
+      # unseen, 55 cm off, on a hard mousetrap). Its prior, 10 cm per tenth: held, not fitted
+      # (no object of the fit set had more than 0.711 of its CAD unseen).
       cad_mostly_unseen: 1.0
       # Fractions of the scale inliers left out of the rotation average, and of the
       # hypotheses left out of the scale.
       rotation_outliers: 0.0
-      scale_outliers: 0.085
+      scale_outliers: 0.077
       # |object size in the cloud / CAD size - 1| (m per unit). With the size correction the
       # depth is read at the object's own size, so the mismatch no longer moves it by its
       # lever (10 % of the visible height per 10 %); what stays is the risk that the
       # similarity slid: prior 1 cm per 10 %.
-      size_mismatch: 0.084
+      size_mismatch: 0.030
       # 1 - median IoU of the final pose's silhouette (the CAD above the floor) with the masks:
       # recorded, no weight (the masks' own error is in it).
       silhouette_miss: 0.0
@@ -452,8 +454,8 @@ burial:
       # 0.65 and ICP's move raised it over the monocular poses' by 0.1 or more, the
       # icp_depth_change term above counts for nothing (poseidon.aggregate.confidence). Prior
       # 10 cm per tenth.
-      silhouette_poor: 0.98
-    threshold_m: 0.132
+      silhouette_poor: 0.87
+    threshold_m: 0.121
   # Random seed of the plane RANSAC and the bootstrap.
   seed: 0
 

@@ -161,6 +161,13 @@ def run(
             plane_inlier_fraction=plane_fraction,
         )
         trust = score(evidence, conf["confidence"])
+        if not evidence["icp_refined"]:
+            print(
+                "warning: the pose is not refined by ICP (refine_pose.icp: false); the "
+                "low_confidence flag is calibrated with ICP on and misses most failures "
+                "without it (README, burial confidence)",
+                file=sys.stderr,
+            )
         sigma = depth_sigma(evidence["depth_bootstrap_std_m"], trust["predicted_error_m"])
         result.update(
             {
