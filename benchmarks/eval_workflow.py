@@ -194,6 +194,13 @@ def burial_figures(metrics: dict, prefix: str = "") -> dict:
     }
 
 
+def registered_frames(res: Path) -> int:
+    """Frames of cameras.json (0 where sfm failed or never ran): fewer than 3 cannot be
+    aligned to the truth, and the object counts as unregistered."""
+    cams = res / "cameras.json"
+    return len(read_json(cams).get("frames", {})) if cams.exists() else 0
+
+
 def score_object(args, dive: Path, spec, registry, conf) -> dict:
     res = args.work / "results" / dive.name / spec.object_id
     dive_obj = dive / spec.object_id
@@ -203,11 +210,15 @@ def score_object(args, dive: Path, spec, registry, conf) -> dict:
     if (res / "masks.json").exists():
         masks = score_masks(dive_obj, res / "masks", res / "masks.json", res / "cameras.json")
         row["dice"] = masks["dice"]
-    if (res / "cloud_object.ply").exists():
+    n_images = len(list((res / "images").glob("*.png")))  # not .snakemake_timestamp
+    row["registered"] = 0.0
+    registered = registered_frames(res)
+    if (res / "cloud_object.ply").exists() and registered >= 3:
         scene = build_scene(spec, registry[spec.model])
-        n_images = len(list((res / "images").glob("*.png")))  # not .snakemake_timestamp
         rec = score_reconstruction(res, dive_obj, scene, n_images)
         row.update({k: v for k, v in rec.items() if k != "model"})
+    elif n_images:
+        row["registered"] = registered / n_images
     if (res / "scale.json").exists():
         row["scale_err"] = scale_error(res, dive_obj)
     if (res / "metrics.json").exists():

@@ -60,6 +60,24 @@ sfm:
   # wide-angle lens with strong distortion can lose the mapper when the guess is far off).
   retry_focal_factors: [0.5, 0.8, 1.6]
   retry_below: 0.8
+  # COLMAP mapper thresholds: inlier matches of the first pair, and inliers (count and share of
+  # the frame's 2D-3D matches) to register a frame; COLMAP's defaults. Where mapping under them
+  # registers fewer than retry_below of the frames, it runs again (each focal guess again)
+  # under relaxed_mapper: turbid water and marine snow leave neighbouring frames 20-80
+  # verified matches instead of hundreds, and 30 inliers then stopped the model at its first
+  # pair on 3 of 10 hard synthetic clips (seeds 10-14); 15 registered 30 of 30 frames on two
+  # of them (focal error 0.5 % and 3.2 %), 3 of 30 on the third.
+  mapper:
+    init_min_num_inliers: 100
+    abs_pose_min_num_inliers: 30
+    abs_pose_min_inlier_ratio: 0.25
+  relaxed_mapper:
+    init_min_num_inliers: 50
+    abs_pose_min_num_inliers: 15
+    abs_pose_min_inlier_ratio: 0.15
+  # A model with fewer of the clip's frames than this fails the object's sfm, with the count
+  # in its status (the object's row says why), instead of passing a fragment on.
+  min_registered_fraction: 0.5
   # SIFT features kept per frame (more: slower matching, sometimes more frames registered).
   max_num_features: 4096
   # SIFT detection threshold; below COLMAP's 0.0067 for dark, flat deep-sea footage.

@@ -87,6 +87,31 @@ def test_unknown_intrinsics_recover_cameras_and_focal(clip, estimated):
     np.testing.assert_allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-9)
 
 
+def test_a_clip_the_strict_thresholds_stop_is_mapped_again_under_the_relaxed_ones(clip, tmp_path):
+    """Turbid water and marine snow leave neighbouring frames a few dozen matches, too few
+    for COLMAP's registration thresholds (here raised past what the clip's frames have):
+    the relaxed pass registers the clip, focal length within 5 %. A model with fewer of the
+    frames than min_registered_fraction (a noise frame that no threshold registers, against
+    a fraction of 1) fails the object with the count in its status."""
+    images, gt = clip
+    stop = {"abs_pose_min_num_inliers": 100000}
+    conf = {"refine_principal_point": False, "num_threads": 2, "retry_focal_factors": []}
+    sfm.run(conf={**conf, "mapper": stop}, images=images, model=tmp_path / "a",
+            report=tmp_path / "a.json")  # fmt: skip
+    cameras = read_json(tmp_path / "a.json")
+    s = score(cameras, gt)
+    assert cameras["status"] == "ok" and s["registered"] >= 0.9 and abs(s["focal"]) < 0.05, s
+    local = tmp_path / "images"
+    shutil.copytree(images, local)
+    noise = np.random.default_rng(0).integers(0, 256, (H, W, 3), dtype=np.uint8)
+    cv2.imwrite(str(local / "000099.png"), noise)
+    sfm.run(conf={**conf, "min_registered_fraction": 1.0}, images=local,
+            model=tmp_path / "b", report=tmp_path / "b.json")  # fmt: skip
+    failed = read_json(tmp_path / "b.json")
+    assert failed["status"].startswith("sfm: only 14 of 15 frames registered"), failed["status"]
+    assert failed["frames"] == {} and len(failed["failed"]) == 15
+
+
 def test_model_files_and_time_order_in_database(estimated):
     for name in ("cameras.bin", "images.bin", "points3D.bin", "database.db"):
         assert (estimated / "sfm" / name).is_file()

@@ -42,6 +42,17 @@ default_conf = {
     "focal_length_factor": 0.7,
     "retry_focal_factors": [0.5, 0.8, 1.6],
     "retry_below": 0.8,
+    "mapper": {
+        "init_min_num_inliers": 100,
+        "abs_pose_min_num_inliers": 30,
+        "abs_pose_min_inlier_ratio": 0.25,
+    },
+    "relaxed_mapper": {
+        "init_min_num_inliers": 50,
+        "abs_pose_min_num_inliers": 15,
+        "abs_pose_min_inlier_ratio": 0.15,
+    },
+    "min_registered_fraction": 0.5,
     "max_num_features": 4096,
     "peak_threshold": 0.004,
     "clahe_clip": 2.0,
@@ -193,10 +204,18 @@ def match(database: Path, mode: str, conf: dict, work_dir: Path) -> int:
 
 
 def map_incremental(
-    database: Path, image_dir: Path, work_dir: Path, conf: dict, fixed_intrinsics: bool
+    database: Path,
+    image_dir: Path,
+    work_dir: Path,
+    conf: dict,
+    fixed_intrinsics: bool,
+    relaxed: bool = False,
 ) -> pycolmap.Reconstruction:
-    """Incremental mapping; the model with the most registered images."""
+    """Incremental mapping under the ``mapper`` thresholds (``relaxed_mapper`` where
+    ``relaxed``); the model with the most registered images."""
     opts = pycolmap.IncrementalPipelineOptions()
+    for name, value in conf["relaxed_mapper" if relaxed else "mapper"].items():
+        setattr(opts.mapper, name, value)
     opts.num_threads = serial_threads(conf)
     opts.random_seed = conf["seed"]
     opts.min_num_matches = conf["min_num_inliers"]
@@ -236,28 +255,38 @@ def _model_rank(rec: pycolmap.Reconstruction) -> tuple[int, float]:
 
 
 def map_robustly(
-    database: Path, image_dir: Path, work_dir: Path, conf: dict, n_images: int
+    database: Path, image_dir: Path, work_dir: Path, conf: dict, n_images: int, known: bool
 ) -> pycolmap.Reconstruction:
-    """Incremental mapping of unknown intrinsics from the configured focal-length prior and,
-    where that registers fewer than ``retry_below`` of the frames, again from each of
-    ``retry_focal_factors``; the model with the most frames (then the lowest reprojection
-    error) is kept. A wide-angle lens is 2-3 times shorter than COLMAP's usual prior, and a
-    mapper that starts that far off with strong distortion can lose all but two frames."""
+    """Incremental mapping until ``retry_below`` of the frames are registered: under the
+    ``mapper`` thresholds, then the ``relaxed_mapper`` ones; with unknown intrinsics, each
+    from the configured focal-length prior and then from each of ``retry_focal_factors``.
+    The model with the most frames (then the lowest reprojection error) is kept.
+
+    A wide-angle lens is 2-3 times shorter than COLMAP's usual prior, and a mapper that
+    starts that far off with strong distortion can lose all but two frames. Turbid water
+    and marine snow leave neighbouring frames 20-80 verified matches instead of hundreds:
+    COLMAP's 30 inliers to register a frame then stop the model at its first pair (2 of 30
+    frames on 3 of 10 hard synthetic clips), where 15 register the whole clip."""
+    factors = [None] if known else [conf["focal_length_factor"], *conf["retry_focal_factors"]]
+    attempts = [(relaxed, f) for relaxed in (False, True) for f in factors]
     best, error = None, None
-    for k, factor in enumerate([conf["focal_length_factor"], *conf["retry_focal_factors"]]):
+    for k, (relaxed, factor) in enumerate(attempts):
         if best is not None and best.num_reg_images() >= conf["retry_below"] * n_images:
             break
         if k:
+            how = " with the relaxed_mapper thresholds" if relaxed else ""
+            start = f" from a focal length of {factor:g} x the larger side" if factor else ""
             print(
                 f"sfm: {best.num_reg_images() if best else 0} of {n_images} frames registered; "
-                f"mapping again from a focal length of {factor:g} x the larger side",
+                f"mapping again{how}{start}",
                 file=sys.stderr,
             )
+        if factor is not None and k:
             _set_focal_prior(database, factor)
         out = Path(work_dir) / f"models-{k}"
         out.mkdir()
         try:
-            rec = map_incremental(database, image_dir, out, conf, fixed_intrinsics=False)
+            rec = map_incremental(database, image_dir, out, conf, known, relaxed)
         except SfmError as exc:
             error = exc
             continue
@@ -399,12 +428,14 @@ def reconstruct(
         create_database(database, features_dir, names, reader)
         extract(database, features_dir, names, conf, reader)
         n_pairs = match(database, mode, conf, tmp)
-        if known is None:
-            rec = map_robustly(database, image_dir, tmp, conf, len(names))
-        else:
-            models = tmp / "models"
-            models.mkdir()
-            rec = map_incremental(database, image_dir, models, conf, fixed_intrinsics=True)
+        rec = map_robustly(database, image_dir, tmp, conf, len(names), known is not None)
+    n_reg = rec.num_reg_images()
+    if n_reg < conf["min_registered_fraction"] * len(names):
+        raise SfmError(
+            f"only {n_reg} of {len(names)} frames registered (sfm.min_registered_fraction "
+            f"{conf['min_registered_fraction']:g}): too few matches between the frames "
+            "(turbid water, marine snow, a bare floor, or a camera moving too fast)"
+        )
     enough = rec.num_reg_images() >= conf["principal_point_min_frames"]
     if conf["refine_principal_point"] and enough and known is None:
         refine_principal_point(rec, conf)

@@ -47,6 +47,15 @@ properties:
         type: array
         items: {type: number, exclusiveMinimum: 0}
       retry_below: {type: number, minimum: 0, maximum: 1}
+      mapper: &mapper_thresholds
+        type: object
+        properties:
+          init_min_num_inliers: {type: integer, minimum: 1}
+          abs_pose_min_num_inliers: {type: integer, minimum: 4}
+          abs_pose_min_inlier_ratio: {type: number, minimum: 0, maximum: 1}
+        additionalProperties: false
+      relaxed_mapper: *mapper_thresholds
+      min_registered_fraction: {type: number, minimum: 0, maximum: 1}
       max_num_features: {type: integer, minimum: 100}
       peak_threshold: {type: number, exclusiveMinimum: 0}
       clahe_clip: {type: number, minimum: 0}
