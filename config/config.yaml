@@ -425,8 +425,8 @@ burial:
   # prior, the threshold 0.8 of the lowest predicted error of an object more than 10 cm off;
   # reported on hard seeds 5-9 and normal seeds 0-9, which the fit never saw:
   # benchmarks/figures/calibrate_confidence-icp_on-25688ed.json and -icp_on-normal-25688ed.json.
-  # Calibrated for refine_pose.icp: true. With ICP off the flag catches almost nothing (0 of 6
-  # hard objects more than 10 cm off): see the README.
+  # Calibrated for refine_pose.icp: true. With ICP off the flag is not to be relied on (it
+  # caught 0 of 6 hard objects more than 10 cm off on seeds 5-9, 4 of 4 on 10-14): README.
   confidence:
     weights:
       # Robust std of the depths of the inlier hypotheses (m per m).

@@ -164,7 +164,7 @@ def run(
         if not evidence["icp_refined"]:
             print(
                 "warning: the pose is not refined by ICP (refine_pose.icp: false); the "
-                "low_confidence flag is calibrated with ICP on and misses most failures "
+                "low_confidence flag is calibrated with ICP on and can miss failures "
                 "without it (README, burial confidence)",
                 file=sys.stderr,
             )
