@@ -15,7 +15,7 @@ import numpy as np
 import trimesh
 
 from poseidon.aggregate.confidence import CONFIDENCE_CONF, score
-from poseidon.aggregate.evidence import burial_evidence
+from poseidon.aggregate.evidence import burial_evidence, upright_slenderness
 from poseidon.aggregate.measures import (
     burial_depth,
     burial_measures,
@@ -156,6 +156,7 @@ def run(
         )
         evidence.update(
             **fit,
+            **upright_slenderness(verts, T_obj2floor),
             frames_registered_fraction=n_reg / max(n_all, 1),
             plane_rmse_m=plane.rmse,
             plane_inlier_fraction=plane_fraction,

@@ -88,6 +88,17 @@ def _silhouette_poor(e: Mapping) -> float:
     return max(SILHOUETTE_KNEE - e["silhouette_iou"], 0.0)
 
 
+SLENDER_KNEE = 1.5
+"""Height above the floor over widest horizontal extent beyond which an object stands as a
+slender column (:func:`poseidon.aggregate.evidence.upright_slenderness`): a whole drum or
+depth charge on end reaches 1.4-1.6, so only a slender shape standing up goes past it."""
+
+
+def _upright_slender(e: Mapping) -> float:
+    """How far the posed CAD's upright slenderness exceeds :data:`SLENDER_KNEE`."""
+    return max(e["upright_slenderness"] - SLENDER_KNEE, 0.0)
+
+
 TERMS = {
     "depth_spread": lambda e: e["depth_spread_m"],
     "icp_depth_change": _icp_depth_change,
@@ -103,6 +114,7 @@ TERMS = {
     "size_mismatch": lambda e: abs(e["cloud_size_ratio"] - 1.0),
     "silhouette_miss": lambda e: 1.0 - e["silhouette_iou"],
     "silhouette_poor": _silhouette_poor,
+    "upright_slender": _upright_slender,
 }
 """Each term from burial.json's ``evidence`` (meters, or a fraction in [0, 1])."""
 
@@ -122,6 +134,7 @@ CONFIDENCE_CONF = {
         "size_mismatch": 0.1,
         "silhouette_miss": 0.0,
         "silhouette_poor": 1.0,
+        "upright_slender": 0.1,
     },
     "threshold_m": 0.13,
 }
@@ -135,7 +148,9 @@ none of the hypotheses, 0.1 m per unit of size mismatch (a cloud 10 % too big fo
 scale 10 % off; the burial stage reads the depth at the object's own size, so what is left is
 the risk that the similarity slid, 1 cm per 10 %); 10 cm per tenth of silhouette IoU below
 :data:`SILHOUETTE_KNEE`, as for the unexplained cloud; the silhouette's whole miss (1 - IoU)
-with no weight (a mask's own error is in it).
+with no weight (a mask's own error is in it); 10 cm per unit of upright slenderness beyond
+:data:`SLENDER_KNEE` (a size error of a few per cent on a 0.2 m width, taken over a visible
+height of 0.6-0.8 m, the height of three to four widths).
 config.yaml holds the fitted values the workflow uses."""
 
 

@@ -159,6 +159,30 @@ def cloud_similarity(
     return s, R, t
 
 
+def upright_slenderness(verts_obj: np.ndarray, T_obj2floor: np.ndarray) -> dict:
+    """Height of the posed CAD above the floor over its widest horizontal extent there.
+
+    The size correction and ICP pin an object's size by the extents the cloud sees whole,
+    and the floor cuts the vertical one: a slender object standing on end (a rocket nose
+    down) shows the cloud a top that is taller than anything horizontal, and a few per cent
+    of size error on its narrow width moves the buried end by that much of its visible
+    height. Every upright mousetrap of the synthetic dives (ratio 1.9-3.0) came out 6-23 cm
+    off; lying objects and standing drums stay below 1.5."""
+    up = apply(T_obj2floor, verts_obj)
+    up = up[up[:, 2] > 0]
+    if len(up) < 3:
+        return {"visible_height_m": 0.0, "horizontal_extent_m": None, "upright_slenderness": None}
+    xy = up[:, :2] - up[:, :2].mean(axis=0)
+    axis = np.linalg.svd(xy, full_matrices=False)[2][0]
+    extent = float(np.ptp(xy @ axis))
+    height = float(up[:, 2].max())
+    return {
+        "visible_height_m": height,
+        "horizontal_extent_m": extent,
+        "upright_slenderness": height / extent if extent > 0 else None,
+    }
+
+
 def burial_evidence(
     mesh_vertices: np.ndarray,
     surface: np.ndarray,
