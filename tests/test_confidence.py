@@ -17,6 +17,7 @@ from poseidon.aggregate.evidence import (
     frame_bootstrap,
     hypothesis_depths,
     robust_std,
+    upright_slenderness,
 )
 from poseidon.aggregate.scale import scale_spread
 from poseidon.geometry.transforms import apply, make_T
@@ -215,6 +216,7 @@ def half_buried_drum():
         "icp_refined": True,
         "silhouette_iou": 0.8,
         "silhouette_iou_monocular": 0.8,
+        "upright_slenderness": 0.4,  # lying half sunk: 0.38 m up, 1.07 m long
     }
     return surface, T_true, cloud, clean
 
@@ -279,3 +281,34 @@ def test_an_icp_move_the_masks_confirm_stops_counting_against_the_object():
     assert terms(confirmed)["silhouette_miss"] == pytest.approx(0.18)
     assert terms(confirmed)["silhouette_poor"] == 0.0
     assert terms(short)["silhouette_poor"] == pytest.approx(0.05)
+
+
+def test_a_slender_object_standing_on_end_is_flagged_where_a_lying_one_is_not():
+    """A 0.99 m rocket of 0.18 m width, nose down and a third buried, stands 3.6 widths tall
+    above the floor: its size is pinned only by its narrow width, so its buried end is not
+    known to better than a few per cent of its visible height, and the shipped weights flag
+    it on that alone. The same rocket lying half sunk, and a drum on end, stay below the
+    knee (1.5) and unflagged on otherwise clean evidence."""
+    conf = yaml.safe_load((REPO / "config/config.yaml").read_text())["burial"]["confidence"]
+    rocket = trimesh.creation.cylinder(radius=0.0915, height=0.99, sections=32).vertices
+    drum = trimesh.creation.cylinder(radius=0.381, height=1.067, sections=32).vertices
+    tilt = Rotation.from_rotvec([0.12, 0.05, 0.0]).as_matrix()
+    on_end = upright_slenderness(rocket, make_T(tilt, [0.0, 0.0, 0.495 - 0.33]))
+    lying = upright_slenderness(
+        rocket, make_T(Rotation.from_rotvec([np.pi / 2, 0, 0]).as_matrix(), [0, 0, 0.0])
+    )
+    drum_on_end = upright_slenderness(drum, make_T(tilt, [0.0, 0.0, 0.5335 - 0.1]))
+    assert on_end["visible_height_m"] == pytest.approx(0.66, abs=0.03)
+    assert 3.0 < on_end["upright_slenderness"] < 3.8, on_end
+    assert lying["upright_slenderness"] < 0.2 and drum_on_end["upright_slenderness"] < 1.5
+    clean = {
+        "depth_spread_m": 0.002, "icp_depth_change_m": 0.01, "scale_depth_sigma_m": 0.002,
+        "plane_rmse_m": 0.005, "floor_coverage": 1.0, "cloud_fit_fraction": 0.7,
+        "cad_seen_fraction": 0.5, "rotation_inlier_fraction": 0.8,
+        "scale_inlier_fraction": 0.8, "cloud_size_ratio": 1.02, "icp_refined": True,
+        "silhouette_iou": 0.8, "silhouette_iou_monocular": 0.8,
+    }  # fmt: skip
+    assert score({**clean, **on_end}, conf)["low_confidence"]
+    assert not score({**clean, **lying}, conf)["low_confidence"]
+    assert not score({**clean, **drum_on_end}, conf)["low_confidence"]
+    assert terms({**clean, **drum_on_end})["upright_slender"] == 0.0
