@@ -124,7 +124,7 @@ EVIDENCE_KEYS = {
     "camera_height_m", "floor_coverage", "cad_seen_fraction", "cloud_fit_fraction",
     "cloud_fit_rmse_m", "cloud_size_ratio", "silhouette_fit_median", "frames_registered_fraction",
     "plane_rmse_m", "plane_inlier_fraction", "silhouette_iou", "silhouette_iou_monocular",
-    "silhouette_frames",
+    "silhouette_frames", "visible_height_m", "horizontal_extent_m", "upright_slenderness",
 }  # fmt: skip
 
 
@@ -148,6 +148,7 @@ def test_burial_json_holds_evidence_interval_and_flag(dive):
     assert e["silhouette_frames"] == 6  # every frame has its mask
     assert e["camera_height_m"] == pytest.approx(1.8, abs=0.02)  # views() puts them at 1.8 m
     assert e["cloud_size_ratio"] == pytest.approx(1.0, abs=0.02)  # the true scale
+    assert e["upright_slenderness"] < 1.5, e  # a drum: no slender column
     lo, hi = b["burial_depth_interval_m"]
     assert lo < b["burial_depth_m"] < hi and lo <= 0.25 <= hi and hi - lo < 0.3
     assert not b["low_confidence"] and 0.5 < b["confidence"] <= 1.0

@@ -241,6 +241,7 @@ properties:
               size_mismatch: {type: number, minimum: 0}
               silhouette_miss: {type: number, minimum: 0}
               silhouette_poor: {type: number, minimum: 0}
+              upright_slender: {type: number, minimum: 0}
             additionalProperties: false
           threshold_m: {type: number, exclusiveMinimum: 0}
         required: [weights, threshold_m]
