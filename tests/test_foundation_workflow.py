@@ -100,7 +100,10 @@ def test_dive_through_grounded_sam_and_dinov2(dive, models, tmp_path):
     hyps = json.loads((obj / "hypotheses.json").read_text())
     assert hyps["backend"] == "dinov2" and hyps["templates"] == meta["key"]
     assert len(hyps["frames"]) >= 1  # one forward pass per frame described
-    assert hyps["backend_info"] == {**dinov2, "forward_passes": len(hyps["frames"])}
+    # one forward pass per frame, in this process or the second one (8 frames and more split)
+    info = hyps["backend_info"]
+    assert info["forward_passes"] + info["helper_frames"] == len(hyps["frames"])
+    assert {k: info[k] for k in dinov2} == dinov2
 
     burial = json.loads((obj / "burial.json").read_text())
     with open(out / "fm" / "burial.csv", newline="") as fh:

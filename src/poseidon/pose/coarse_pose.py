@@ -275,7 +275,7 @@ def estimate_object(
         "stage": "coarse_pose",
         "status": status,
         "backend": tset.meta["backend"],
-        "backend_info": extractor.info,
+        "backend_info": {**extractor.info, "helper_frames": len(theirs) if helped else 0},
         "templates": tset.meta["key"],
         "n_hypotheses": conf["n_hypotheses"],
         "seconds_per_frame": round((time.perf_counter() - t0) / max(len(frames), 1), 4),
