@@ -181,11 +181,21 @@ def _json_hyp(h: dict) -> dict:
     }
 
 
+def _mask_area(row: dict, path: Path) -> int:
+    """Pixels of a frame's mask: masks.json's ``area`` (the segment stage counts the mask it
+    writes), or the file's where the row has none."""
+    if isinstance(row.get("area"), int):
+        return row["area"]
+    return int((cv2.imread(str(path), cv2.IMREAD_GRAYSCALE) > 0).sum())
+
+
 def frame_list(conf: dict, images_dir, masks_json, cams: dict) -> tuple[list[Path], dict]:
     """Frames to estimate (paths, sorted) and those left out ({stem: why}): no mask, no
     camera, or a mask smaller than ``min_mask_px``."""
     masks_dir = Path(masks_json).parent / "masks"
-    no_mask = set(read_json(masks_json).get("missing", []))
+    doc = read_json(masks_json)
+    no_mask = set(doc.get("missing", []))
+    rows = doc.get("frames", {})
     todo, why = [], {}
     for path in sorted(Path(images_dir).glob("*.png")):
         stem = path.stem
@@ -193,7 +203,7 @@ def frame_list(conf: dict, images_dir, masks_json, cams: dict) -> tuple[list[Pat
             why[stem] = "no mask"
         elif stem not in cams["frames"]:
             why[stem] = "no camera (not registered by SfM)"
-        elif (cv2.imread(str(masks_dir / f"{stem}.png"), 0) > 0).sum() < conf["min_mask_px"]:
+        elif _mask_area(rows.get(stem, {}), masks_dir / f"{stem}.png") < conf["min_mask_px"]:
             why[stem] = f"mask smaller than {conf['min_mask_px']} px"
         else:
             todo.append(path)
@@ -212,20 +222,25 @@ def estimate_frames(
     if not paths:
         return {}
     masks_dir = Path(masks_json).parent / "masks"
-    refiner = make_refiner(tset, conf)
-    frames = {}
-    for path in paths:
-        stem = path.stem
-        mask = cv2.imread(str(masks_dir / f"{stem}.png"), cv2.IMREAD_GRAYSCALE) > 0
+
+    def load(path: Path) -> tuple[np.ndarray, np.ndarray]:
+        mask_path = masks_dir / f"{path.stem}.png"
+        mask = read_image(mask_path, "grey") > 0
         image = read_image(path)
         if image.shape[:2] != mask.shape:
             raise ValueError(
-                f"{masks_dir / (stem + '.png')}: mask is {mask.shape[1]}x{mask.shape[0]}, "
+                f"{mask_path}: mask is {mask.shape[1]}x{mask.shape[0]}, "
                 f"frame is {image.shape[1]}x{image.shape[0]}"
             )
-        K = np.asarray(cams["frames"][stem]["K"], float)
+        return image, mask
+
+    refiner = make_refiner(tset, conf)
+    frames = {}
+    for path in paths:
+        image, mask = load(path)
+        K = np.asarray(cams["frames"][path.stem]["K"], float)
         hyps = estimate_frame(image, mask, K, tset, extractor, conf, refiner)
-        frames[stem] = [_json_hyp(h) for h in hyps]
+        frames[path.stem] = [_json_hyp(h) for h in hyps]
     if refiner is not None:
         refiner.close()
     return frames

@@ -78,12 +78,15 @@ class ObjectPictures:
             self._renderer = None
 
     def _render(self, meshes, poses, K, size, **kw):
-        """Render through one renderer at a time (EGL contexts of pyrender do not nest)."""
+        """Render through one renderer (EGL contexts of pyrender do not nest), resized to
+        each picture's size: a new renderer per size cost a context and a garbage
+        collection (pyrender's ``delete``) each, a tenth of the stage."""
         from poseidon.geometry.render import Renderer
 
-        if self._renderer is None or (self._renderer.width, self._renderer.height) != size:
-            self.close()
+        if self._renderer is None:
             self._renderer = Renderer(*size)
+        elif (self._renderer.width, self._renderer.height) != tuple(size):
+            self._renderer.resize(*size)
         return self._renderer.render(meshes, poses, K, **kw)
 
     def _K(self, stem: str):

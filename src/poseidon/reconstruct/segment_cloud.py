@@ -15,12 +15,11 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
 from poseidon.core.config import merge_conf
-from poseidon.core.io import read_json, upstream_status, write_json
+from poseidon.core.io import read_image, read_json, upstream_status, write_json
 from poseidon.core.ply import read_ply, write_ply
 from poseidon.geometry.camera import project_rows
 from poseidon.geometry.transforms import invert
@@ -198,19 +197,17 @@ def segment_cloud(
     return obj, counts
 
 
-def load_masks(masks_json: str | Path, masks_dir: str | Path, stems) -> dict[str, np.ndarray]:
-    """Boolean masks (nonzero = object) of the frames in ``stems`` that have a detection."""
+def load_masks(
+    masks_json: str | Path, masks_dir: str | Path, stems, workers: int = 1
+) -> dict[str, np.ndarray]:
+    """Boolean masks (nonzero = object) of the frames in ``stems`` that have a detection,
+    decoded on ``workers`` threads."""
     missing = set(read_json(masks_json).get("missing", []))
-    masks = {}
-    for stem in sorted(stems):
-        path = Path(masks_dir) / f"{stem}.png"
-        if stem in missing or not path.is_file():
-            continue
-        mask = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-        if mask is None:
-            raise ValueError(f"{path}: cannot be decoded as an image")
-        masks[stem] = mask > 0
-    return masks
+    paths = {stem: Path(masks_dir) / f"{stem}.png" for stem in sorted(stems)}
+    paths = {s: p for s, p in paths.items() if s not in missing and p.is_file()}
+    with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
+        masks = pool.map(lambda p: read_image(p, "grey") > 0, paths.values())
+        return dict(zip(paths, masks, strict=True))
 
 
 def run(
@@ -239,7 +236,7 @@ def run(
     masks_json = masks
     cloud = read_ply(cloud)
     views = load_views(cameras)
-    masks = load_masks(masks_json, masks_dir, views)
+    masks = load_masks(masks_json, masks_dir, views, conf["num_threads"])
     status = upstream_status(read_json(cameras), read_json(dense), read_json(masks_json))
     if status == "ok" and not masks:
         status = f"segment_cloud: {masks_json} has no mask of a registered frame"

@@ -310,12 +310,12 @@ class CpuMvs(DenseBackend):
         "num_threads": -1,
     }
 
-    def _images(self, views: list[SparseView], image_dir: Path, scale: float):
-        clahe = (
-            cv2.createCLAHE(self.conf["clahe_clip"], (8, 8)) if self.conf["clahe_clip"] else None
-        )
-        greys, colors = [], []
-        for v in views:
+    def _images(self, views: list[SparseView], image_dir: Path, scale: float, pool):
+        """(greys, colours) of ``views`` at ``scale``, decoded on ``pool``'s threads (OpenCV
+        releases the GIL; decoding was a tenth of the stage on one thread)."""
+        clip = self.conf["clahe_clip"]
+
+        def load(v: SparseView):
             path = Path(image_dir) / v.name
             img = cv2.imread(str(path), cv2.IMREAD_COLOR)
             if img is None:
@@ -323,9 +323,10 @@ class CpuMvs(DenseBackend):
             if scale != 1.0:
                 img = cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
             grey = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
-            greys.append(clahe.apply(grey) if clahe is not None else grey)
-            colors.append(img)
-        return greys, colors
+            return (cv2.createCLAHE(clip, (8, 8)).apply(grey) if clip else grey), img
+
+        loaded = list(pool.map(load, views))
+        return [g for g, _ in loaded], [c for _, c in loaded]
 
     def reconstruct(self, sfm_dir: Path, image_dir: Path, work_dir: Path) -> PointCloud:
         threads = cv2.getNumThreads()  # process-wide: restored for whoever calls next
@@ -343,12 +344,12 @@ class CpuMvs(DenseBackend):
         scale = min(1.0, conf["max_image_size"] / max(first.width, first.height))
         views = [scaled_view(v, scale) for v in model.views]
         model = SparseModel(views, model.xyz)
-        greys, colors = self._images(views, image_dir, scale)
-        pairs = select_pairs(model, conf)
         workers = max(1, conf["num_threads"] if conf["num_threads"] > 0 else os.cpu_count() or 1)
         if workers > 1:
             cv2.setNumThreads(1)  # one view per thread: OpenCV's SGBM barely uses a second one
         with ThreadPoolExecutor(max_workers=workers) as pool:
+            greys, colors = self._images(views, image_dir, scale, pool)
+            pairs = select_pairs(model, conf)
             done = list(
                 pool.map(lambda i: self.view_depth(i, model, pairs[i], greys), range(len(views)))
             )
