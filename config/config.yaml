@@ -143,8 +143,11 @@ dense:
   cpu:
     # Frames larger than this (longest side, pixels) are matched downscaled. 960 px and 2
     # partners per view (were 1280 and 4): dense 54 s -> 12 s on 40 frames of 1280x720, the
-    # normal evaluation's burial, pose and cloud figures unchanged within noise.
-    max_image_size: 960
+    # normal evaluation's burial, pose and cloud figures unchanged within noise. 832 (was
+    # 960): dense 5.9 s -> 4.5 s on the bench object (semi-global matching costs pixels times
+    # disparities, the cube of this); normal seeds 0-9 mean burial error 1.35 -> 0.98 cm,
+    # AR_MSSD 0.90 -> 0.94 (the geometric masks and every later stage change with the cloud).
+    max_image_size: 832
     # Stereo partners: median triangulation angle over the shared sparse points, target and range.
     pair_angle_deg: 10.0
     min_angle_deg: 2.0
