@@ -427,7 +427,7 @@ burial:
   # (2 objects each, ICP on, as the workflow runs: 10 objects), each weight shrunk towards its
   # prior, the threshold 0.8 of the lowest predicted error of an object more than 10 cm off;
   # reported on hard seeds 5-9 and 10-14 and normal seeds 0-9 and 10-19, which the fit never
-  # saw: benchmarks/figures/calibrate_confidence-slender-*.json (README).
+  # saw: benchmarks/figures/calibrate_confidence-832-*.json (README).
   # Calibrated for refine_pose.icp: true. With ICP off the flag is not to be relied on (it
   # caught 0 of 6 hard objects more than 10 cm off on seeds 5-9, 4 of 4 on 10-14): README.
   confidence:
@@ -435,7 +435,7 @@ burial:
       # Robust std of the depths of the inlier hypotheses (m per m).
       depth_spread: 0.0
       # |depth after ICP - depth of the monocular poses alone| (m per m).
-      icp_depth_change: 0.41
+      icp_depth_change: 0.37
       # Frame-bootstrap std of the scale times its lever on the depth (m per m).
       scale_depth_sigma: 0.0
       # RMS of the floor plane's inliers (m per m).
@@ -443,12 +443,12 @@ burial:
       # Fraction of the 12 sectors around the object without floor points (m per unit).
       floor_gap: 0.05
       # Fraction of object-cloud points farther than support_tol_m from the posed CAD.
-      cloud_unexplained: 0.011
+      cloud_unexplained: 0.0083
       # That fraction beyond one half, after ICP (0 without ICP) (m per unit): a right pose
       # leaves 0.16-0.45 of the cloud unexplained on the synthetic dives, most poses more than
       # 10 cm off 0.55-0.86 (ICP settled on part of the cloud or beside it). Prior 10 cm per
       # tenth.
-      cloud_mostly_unexplained: 0.86
+      cloud_mostly_unexplained: 0.91
       # Fraction of the posed CAD above the floor with no cloud point near it.
       cad_unseen: 0.0
       # That fraction beyond 0.7, after ICP (0 without ICP) (m per unit): a flyby sees the
@@ -461,12 +461,12 @@ burial:
       # Fractions of the scale inliers left out of the rotation average, and of the
       # hypotheses left out of the scale.
       rotation_outliers: 0.0
-      scale_outliers: 0.070
+      scale_outliers: 0.064
       # |object size in the cloud / CAD size - 1| (m per unit). With the size correction the
       # depth is read at the object's own size, so the mismatch no longer moves it by its
       # lever (10 % of the visible height per 10 %); what stays is the risk that the
       # similarity slid: prior 1 cm per 10 %.
-      size_mismatch: 0.021
+      size_mismatch: 0.011
       # 1 - median IoU of the final pose's silhouette (the CAD above the floor) with the masks:
       # recorded, no weight (the masks' own error is in it).
       silhouette_miss: 0.0
@@ -475,15 +475,15 @@ burial:
       # 0.65 and ICP's move raised it over the monocular poses' by 0.1 or more, the
       # icp_depth_change term above counts for nothing (poseidon.aggregate.confidence). Prior
       # 10 cm per tenth.
-      silhouette_poor: 0.77
+      silhouette_poor: 0.85
       # Height of the posed CAD above the floor over its widest horizontal extent there, beyond
       # 1.5 (m per unit): a slender object on end (a rocket nose down) shows a top taller than
       # anything that pins its size, so a few per cent of size error on its narrow width moves
       # its buried end by that much of its visible height; whole drums and depth charges on end
       # reach 1.4-1.6. Every upright mousetrap of the synthetic dives (1.9-3.0) came out 6-23
       # cm off. Prior 10 cm per unit.
-      upright_slender: 0.078
-    threshold_m: 0.110
+      upright_slender: 0.080
+    threshold_m: 0.092
   # Random seed of the plane RANSAC and the bootstrap.
   seed: 0
 
