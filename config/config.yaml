@@ -429,7 +429,7 @@ burial:
   # reported on hard seeds 5-9 and 10-14 and normal seeds 0-9 and 10-19, which the fit never
   # saw: benchmarks/figures/calibrate_confidence-832-*.json (README).
   # Calibrated for refine_pose.icp: true. With ICP off the flag is not to be relied on (it
-  # caught 0 of 6 hard objects more than 10 cm off on seeds 5-9, 4 of 4 on 10-14): README.
+  # caught 1 of 6 hard objects more than 10 cm off on seeds 5-9, 3 of 3 on 10-14): README.
   confidence:
     weights:
       # Robust std of the depths of the inlier hypotheses (m per m).

@@ -186,7 +186,7 @@ def _mask_area(row: dict, path: Path) -> int:
     writes), or the file's where the row has none."""
     if isinstance(row.get("area"), int):
         return row["area"]
-    return int((cv2.imread(str(path), cv2.IMREAD_GRAYSCALE) > 0).sum())
+    return int((read_image(path, "grey") > 0).sum())
 
 
 def frame_list(conf: dict, images_dir, masks_json, cams: dict) -> tuple[list[Path], dict]:
@@ -222,8 +222,9 @@ def estimate_frames(
     if not paths:
         return {}
     masks_dir = Path(masks_json).parent / "masks"
-
-    def load(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    refiner = make_refiner(tset, conf)
+    frames = {}
+    for path in paths:
         mask_path = masks_dir / f"{path.stem}.png"
         mask = read_image(mask_path, "grey") > 0
         image = read_image(path)
@@ -232,12 +233,6 @@ def estimate_frames(
                 f"{mask_path}: mask is {mask.shape[1]}x{mask.shape[0]}, "
                 f"frame is {image.shape[1]}x{image.shape[0]}"
             )
-        return image, mask
-
-    refiner = make_refiner(tset, conf)
-    frames = {}
-    for path in paths:
-        image, mask = load(path)
         K = np.asarray(cams["frames"][path.stem]["K"], float)
         hyps = estimate_frame(image, mask, K, tset, extractor, conf, refiner)
         frames[path.stem] = [_json_hyp(h) for h in hyps]

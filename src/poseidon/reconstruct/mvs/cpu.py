@@ -323,6 +323,7 @@ class CpuMvs(DenseBackend):
             if scale != 1.0:
                 img = cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
             grey = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+            # A CLAHE object per frame: one object is not safe to share between threads.
             return (cv2.createCLAHE(clip, (8, 8)).apply(grey) if clip else grey), img
 
         loaded = list(pool.map(load, views))
