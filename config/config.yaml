@@ -164,12 +164,15 @@ dense:
     depth_tol: 0.01
     # Block matching bleeds a near surface's depth onto the background beside its outline (by
     # about half the window): edge_trim_px > 0 drops the pixels within that many of a surface
-    # farther by more than edge_jump (relative) from each view's depth map. 6 took the size
-    # ratio of a tilted barrel 4 m away, whose top rim bled onto the floor, from 1.028 to 1.004
-    # at the true scale (depth error 3.2 -> 0.8 cm), but over the normal evaluation the mean
-    # burial error went 0.82 -> 1.02 cm and AR_MSSD 0.935 -> 0.920 at the estimated scale, so
-    # it is off.
-    edge_trim_px: 0
+    # farther by more than edge_jump (relative) from each view's depth map. With the ROV's
+    # lights beside the camera every object casts a dark, textureless shadow behind it, which
+    # block matching fills with the object's depth in every view alike (so fusion keeps it):
+    # on a slender object the geometric masks, the object cloud and the size correction all
+    # took that halo for object (4 % of an upright mousetrap's points 6 cm or more off its
+    # surface; 0.5 % trimmed by 6 px). At 6 px (832 px frames), normal seeds 10-19: mean
+    # burial error 2.57 -> 1.93 cm, largest 22.6 -> 10.8 cm, mask Dice of the mousetraps
+    # 0.46-0.78 -> 0.46-0.87; seeds 0-9: 0.98 -> 0.87 cm, largest 4.5 -> 2.5 cm.
+    edge_trim_px: 6
     edge_jump: 0.05
     # A point from every pixel_step-th row and column of the view that first sees a surface.
     pixel_step: 2

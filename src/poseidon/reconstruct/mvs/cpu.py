@@ -303,7 +303,7 @@ class CpuMvs(DenseBackend):
         "consistency_views": 8,
         "min_consistent": 2,
         "depth_tol": 0.01,
-        "edge_trim_px": 0,
+        "edge_trim_px": 6,
         "edge_jump": 0.05,
         "pixel_step": 2,
         "clahe_clip": 2.0,
