@@ -385,6 +385,11 @@ refine_pose:
   icp_probe_rounds: 5
   # RANSAC inlier threshold of the rotation averaging (rad).
   rotation_threshold_rad: 0.2
+  # Weigh each hypothesis' vote in the rotation averaging by its rank in its frame,
+  # 1 / (1 + rank), instead of counting all alike (the paper): on an object that looks nearly
+  # the same end for end, a frame's lower ranks hold the other end (a smoke float whose best
+  # hypotheses had the right end up in 29 of 30 frames was averaged upside down, 84 to 65).
+  rank_votes: true
   # Mean thickness (m) of the crust of sediment and marine growth on the objects: ICP and the
   # size correction fit the CAD grown by it to the cloud (the burial measures stay the bare
   # CAD's). The paper blames its underestimated depths on that extra volume. On the normal

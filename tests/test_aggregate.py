@@ -8,6 +8,7 @@ import trimesh
 from scipy.spatial.transform import Rotation
 
 from poseidon.aggregate.icp import group_starts, refine_poses, trimmed_icp
+from poseidon.aggregate.refine_pose import rank_votes
 from poseidon.aggregate.rotation_avg import (
     align_poses,
     average_poses,
@@ -137,6 +138,41 @@ def test_rotation_average_four_fold():
     fit = ransac_rotation(np.array(copies), FOUR_FOLD)
     assert rotation_angle(closest_symmetric_rotation(fit.R, R_true, FOUR_FOLD), R_true) < 0.02
     assert fit.inliers.all()
+
+
+SMOKE_FLOAT_SYMS = {"symmetries_continuous": [{"axis": [0, 0, 1], "offset": [0, 0, 0]}]}
+"""A body of revolution with no end-for-end symmetry (the smoke float): z up and z down
+are different poses."""
+
+
+def test_rank_votes_keep_the_end_the_frames_best_hypotheses_agree_on():
+    """30 frames x 5 hypotheses of a smoke float lying on the floor, as one synthetic dive
+    had them: the best hypothesis of 29 frames has the right end up, ranks 1-4 hold the
+    other end ever more often (21, 8, 5, 2 right of 30). Counted alike, the wrong end has
+    more hypotheses (84 of 150) and wins; weighted by rank (refine_pose.rank_votes), the
+    right end does."""
+    rng = np.random.default_rng(5)
+    R_true = Rotation.from_euler("xyz", [np.pi / 2, 0.0, 0.4]).as_matrix()
+    flip = Rotation.from_euler("x", np.pi).as_matrix()
+    right_of_30 = [29, 21, 8, 5, 2]
+    rotations, keys = [], []
+    for frame in range(30):
+        for j, n_right in enumerate(right_of_30):
+            noise = Rotation.from_rotvec(rng.normal(scale=0.03, size=3)).as_matrix()
+            spin = Rotation.from_euler("z", rng.uniform(0, 2 * np.pi)).as_matrix()
+            R = R_true @ noise @ spin
+            rotations.append(R if frame < n_right else R @ flip)
+            keys.append((f"{frame:06d}", j))
+    rotations = np.array(rotations)
+
+    def end_error(R):
+        return rotation_angle(closest_symmetric_rotation(R, R_true, SMOKE_FLOAT_SYMS), R_true)
+
+    counted = ransac_rotation(rotations, SMOKE_FLOAT_SYMS, 0.2)
+    assert end_error(counted.R) > 3.0  # upside down
+    weighted = ransac_rotation(rotations, SMOKE_FLOAT_SYMS, 0.2, rank_votes(keys))
+    assert end_error(weighted.R) < 0.03
+    assert weighted.inliers.sum() == sum(right_of_30)
 
 
 OFF_AXIS = {"symmetries_continuous": [{"axis": [0, 0, 1], "offset": [0.25, -0.1, 0]}]}

@@ -40,6 +40,7 @@ default_conf = {
     "icp_probe_points": 1000,
     "icp_probe_rounds": 5,
     "rotation_threshold_rad": 0.2,
+    "rank_votes": True,
     "coat_m": 0.015,
     "size_correction": True,
     "size_correction_max": 0.5,
@@ -59,6 +60,15 @@ def _finite_median(values: np.ndarray) -> float | None:
     v = np.asarray(values, dtype=float)
     v = v[np.isfinite(v)]
     return float(np.median(v)) if len(v) else None
+
+
+def rank_votes(inliers: list) -> np.ndarray:
+    """Each scale inlier's vote in the rotation average: ``1 / (1 + j)`` for the frame's
+    hypothesis of rank ``j`` (0 the best, as coarse_pose ranks them). Where an object looks
+    nearly the same end for end (a smoke float), the lower ranks of a frame hold the other
+    end, and more of them than the frames' best ones can outvote those: on one synthetic
+    dive 29 of 30 best hypotheses had the right end up and were outvoted 84 to 65."""
+    return np.array([1.0 / (1.0 + j) for _, j in inliers])
 
 
 def size_correction(similarity, refined: bool, conf: dict) -> dict:
@@ -161,7 +171,9 @@ def run(
             status = "refine_pose: no inlier hypotheses"
     if status == "ok":
         mono = np.asarray(poses)
-        T_mono, fit, _ = average_poses(mono, cad.symmetries, conf["rotation_threshold_rad"])
+        votes = rank_votes(sc["inliers"]) if conf["rank_votes"] else None
+        thr = conf["rotation_threshold_rad"]
+        T_mono, fit, _ = average_poses(mono, cad.symmetries, thr, votes)
         used = np.ones(len(mono), bool)
         cloud = read_points(scaled_dir / "cloud_object.ply")
         refined = _icp(mono, T_mono[:3, :3], cad, cloud, conf, result) if conf["icp"] else None
@@ -169,7 +181,7 @@ def run(
         if refined is not None:
             used = refined.kept
             T_obj2world, fit, _ = average_poses(
-                refined.poses[used], cad.symmetries, conf["rotation_threshold_rad"]
+                refined.poses[used], cad.symmetries, thr, None if votes is None else votes[used]
             )
             candidates = refined.poses
             result.update(

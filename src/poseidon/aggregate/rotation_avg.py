@@ -62,9 +62,13 @@ class RotationFit:
 
 
 def ransac_rotation(
-    rotations: np.ndarray, symmetries: Mapping, threshold: float = 0.2
+    rotations: np.ndarray,
+    symmetries: Mapping,
+    threshold: float = 0.2,
+    weights: np.ndarray | None = None,
 ) -> RotationFit:
-    """Average of the largest set of rotations within ``threshold`` radians of each other.
+    """Average of the set of rotations within ``threshold`` radians of each other with the
+    largest total weight (``weights``, one per rotation; 1 each by default: the largest set).
 
     Every rotation is tried as the hypothesis (the minimal sample is one rotation, so the
     search is exhaustive); the others are aligned to it through the symmetries and counted
@@ -74,12 +78,13 @@ def ransac_rotation(
     rotations = np.asarray(rotations, dtype=float)
     if len(rotations) == 0:
         raise ValueError("no rotations to average")
+    w = np.ones(len(rotations)) if weights is None else np.asarray(weights, dtype=float)
     best = None
     for R_ref in rotations:
         aligned = align_to(rotations, R_ref, symmetries)
         err = angles_to(R_ref, aligned)
         inl = err < threshold
-        score = (int(inl.sum()), -float(err[inl].sum()))
+        score = (round(float(w[inl].sum()), 9), -float(err[inl].sum()))
         if best is None or score > best[0]:
             best = (score, R_ref, inl)
     R_mean = markley_mean(align_to(rotations[best[2]], best[1], symmetries))
@@ -96,16 +101,22 @@ def ransac_rotation(
     return RotationFit(R_mean, err < threshold, aligned, err, S)
 
 
-def average_poses(poses: np.ndarray, symmetries: Mapping, threshold: float = 0.2):
+def average_poses(
+    poses: np.ndarray,
+    symmetries: Mapping,
+    threshold: float = 0.2,
+    weights: np.ndarray | None = None,
+):
     """Symmetry-aware average of poses (N, 4, 4): ``(T_mean, fit, aligned)``.
 
-    Rotations are averaged by :func:`ransac_rotation`; each pose is then replaced by its
+    Rotations are averaged by :func:`ransac_rotation` (``weights``: each pose's vote); each
+    pose is then replaced by its
     equivalent ``T_k @ S_k`` under the symmetry ``S_k`` that aligned its rotation, so that
     its translation moves with it (a rotation about an axis that does not pass through the
     origin also shifts the origin), and the inliers' translations are averaged.
     """
     poses = np.asarray(poses, dtype=float)
-    fit = ransac_rotation(poses[:, :3, :3], symmetries, threshold)
+    fit = ransac_rotation(poses[:, :3, :3], symmetries, threshold, weights)
     aligned = poses @ fit.symmetries
     T_mean = np.eye(4)
     T_mean[:3, :3] = fit.R

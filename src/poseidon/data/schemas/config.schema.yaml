@@ -203,6 +203,7 @@ properties:
       icp_probe_points: {type: integer, minimum: 0}
       icp_probe_rounds: {type: integer, minimum: 0}
       rotation_threshold_rad: {type: number, exclusiveMinimum: 0}
+      rank_votes: {type: boolean}
       coat_m: {type: number, minimum: 0, maximum: 0.2}
       size_correction: {type: boolean}
       size_correction_max: {type: number, exclusiveMinimum: 0}
