@@ -435,9 +435,11 @@ burial:
   # (2 objects each, ICP on, as the workflow runs: 10 objects), each weight shrunk towards its
   # prior, the threshold 0.8 of the lowest predicted error of an object more than 10 cm off;
   # reported on hard seeds 5-9 and 10-14 and normal seeds 0-9 and 10-19, which the fit never
-  # saw: benchmarks/figures/calibrate_confidence-832-*.json (README).
-  # Calibrated for refine_pose.icp: true. With ICP off the flag is not to be relied on (it
-  # caught 1 of 6 hard objects more than 10 cm off on seeds 5-9, 3 of 3 on 10-14): README.
+  # saw: benchmarks/figures/calibrate_confidence-832-*.json (README). Fitted before the dense
+  # edge trim (01a7f66); on the trimmed clouds every set is data it never saw: with it, every
+  # object more than 10 cm off is flagged on all five sets (eval_workflow-*-5606e28.json).
+  # Calibrated for refine_pose.icp: true. With ICP off the flag is not to be relied on (at
+  # 5606e28 it caught 0 of 5 hard objects more than 10 cm off on seeds 5-9, 3 of 3 on 10-14).
   confidence:
     weights:
       # Robust std of the depths of the inlier hypotheses (m per m).

@@ -84,6 +84,7 @@ def ransac_rotation(
         aligned = align_to(rotations, R_ref, symmetries)
         err = angles_to(R_ref, aligned)
         inl = err < threshold
+        # rounded: sets of equal weight tie whatever the summation order, and the closer wins
         score = (round(float(w[inl].sum()), 9), -float(err[inl].sum()))
         if best is None or score > best[0]:
             best = (score, R_ref, inl)
@@ -110,10 +111,10 @@ def average_poses(
     """Symmetry-aware average of poses (N, 4, 4): ``(T_mean, fit, aligned)``.
 
     Rotations are averaged by :func:`ransac_rotation` (``weights``: each pose's vote); each
-    pose is then replaced by its
-    equivalent ``T_k @ S_k`` under the symmetry ``S_k`` that aligned its rotation, so that
-    its translation moves with it (a rotation about an axis that does not pass through the
-    origin also shifts the origin), and the inliers' translations are averaged.
+    pose is then replaced by its equivalent ``T_k @ S_k`` under the symmetry ``S_k`` that
+    aligned its rotation, so that its translation moves with it (a rotation about an axis
+    that does not pass through the origin also shifts the origin), and the inliers'
+    translations are averaged.
     """
     poses = np.asarray(poses, dtype=float)
     fit = ransac_rotation(poses[:, :3, :3], symmetries, threshold, weights)
