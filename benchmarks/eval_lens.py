@@ -58,6 +58,7 @@ def run_object(
     threads: int,
     rerun: bool = True,
     extra: dict | None = None,
+    known_pp: bool = False,
 ) -> dict:
     obj = dive / spec.object_id
     images = work / "images"
@@ -66,6 +67,11 @@ def run_object(
     n_images = len(list(images.glob("*.png")))
     gt = read_json(obj / "gt.json")
     tag = "".join(f"-{k}={v}" for k, v in sorted((extra or {}).items()))
+    tag += "-known_pp" if known_pp else ""
+    camera = None
+    if known_pp:
+        lens = gt["camera"]["params"]
+        camera = {"model": model, "principal_point": lens[2:4]}
     out = work / f"{model}-{factor:g}{tag}"
     conf = {"camera_model": model, "focal_length_factor": factor, "num_threads": threads}
     conf.update(extra or {})
@@ -73,7 +79,7 @@ def run_object(
     row["factor"] = factor
     if rerun or not (out / "sfm.json").exists():
         t = time.perf_counter()
-        sfm.run(conf=conf, images=images, model=out / "sfm", report=out / "sfm.json")
+        sfm.run(conf=conf, images=images, model=out / "sfm", report=out / "sfm.json", camera=camera)
         write_json(out / "time.json", {"sfm_s": time.perf_counter() - t})
     timing = out / "time.json"
     row.update(read_json(timing) if timing.exists() else {"sfm_s": None})
@@ -127,6 +133,11 @@ def main() -> None:
     parser.add_argument("--factors", default="1.2", help="focal-length priors (x the width)")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--sfm", default="{}", help="more sfm settings, as JSON")
+    parser.add_argument(
+        "--known-pp",
+        action="store_true",
+        help="give sfm the true principal point (dive.yaml's camera: {principal_point})",
+    )
     parser.add_argument("--work", type=Path, required=True)
     parser.add_argument("--json", type=Path, default=None)
     parser.add_argument("--score-only", action="store_true", help="score the files in --work")
@@ -151,7 +162,7 @@ def main() -> None:
                     work = args.work / "lens" / name / spec.object_id
                     row = run_object(
                         work, dive, spec, model, factor, args.threads, not args.score_only,
-                        json.loads(args.sfm),
+                        json.loads(args.sfm), args.known_pp,
                     )  # fmt: skip
                     row = {"seed": seed, **row}
                     rows.append(row)

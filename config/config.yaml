@@ -50,7 +50,10 @@ sfm:
   camera_model: RADIAL
   # Refine the principal point (cx, cy) in a final bundle adjustment ...
   refine_principal_point: true
-  # ... when at least this many frames are registered (short clips do not constrain it).
+  # ... when at least this many frames are registered (short clips do not constrain it). A
+  # circling survey at a steady pitch barely constrains its vertical position, which trades
+  # with the focal length: where it is known, give it in dive.yaml (camera: {principal_point})
+  # and it is held.
   principal_point_min_frames: 20
   # First guess of the focal length, as a multiple of the larger image side. ROV cameras are
   # wide-angle (HFOV 80-110 degrees: 0.35-0.6 x the width), far from COLMAP's 1.2 for photos.

@@ -255,3 +255,24 @@ def test_clip_of_two_frames(dive_dir):
     (dive_dir / "obj_a" / "masks" / "000003.png").unlink()
     why = _skip_reason(dive_dir)
     assert str(frames) in why and "2 frame(s)" in why and "at least 3 frames" in why
+
+
+def test_a_principal_point_alone_is_accepted(dive_dir):
+    _set(dive_dir, camera={"principal_point": [16.2, 11.8], "model": "RADIAL"})
+    assert load_dive(dive_dir).settings["camera"]["principal_point"] == [16.2, 11.8]
+
+
+@pytest.mark.parametrize(
+    "camera, expected",
+    [
+        ({"principal_point": [16.0]}, "key 'camera.principal_point'"),
+        ({"principal_point": [16, 12], "params": [20, 16, 12]}, "either 'params'"),
+        ({"principal_point": [16, 12], "model": "KANNALA"}, "key 'camera.model'"),
+        ({"model": "RADIAL"}, "key 'camera'"),
+    ],
+)
+def test_a_bad_camera_stops_the_dive(dive_dir, camera, expected):
+    _set(dive_dir, camera=camera)
+    with pytest.raises(DiveError) as err:
+        load_dive(dive_dir)
+    assert str(dive_dir / "dive.yaml") in str(err.value) and expected in str(err.value), err.value

@@ -12,6 +12,7 @@ import pytest
 
 from poseidon.core.io import read_json
 from poseidon.core.ply import read_ply
+from poseidon.core.schemas import schema_errors
 from poseidon.geometry.align import align_cameras, alignment_rms, sim3_matrix, umeyama
 from poseidon.geometry.transforms import invert, make_T, rotation_angle
 from poseidon.reconstruct import colmap_camera, dense, segment_cloud, sfm, undistort
@@ -126,6 +127,22 @@ def test_model_files_and_time_order_in_database(estimated):
     assert rec.num_cameras() == 1 and rec.num_reg_images() >= 13
 
 
+CROP = [10, 20, 10 + W, 20 + H]
+"""The clip's frames as the crop of a larger frame: cameras are given for that frame."""
+
+
+def run_with_camera(images, tmp_path, camera: dict):
+    """sfm of ``images`` with dive.yaml's ``camera`` of the uncropped frame, into tmp_path."""
+    return sfm.run(
+        conf={"num_threads": 2},
+        images=images,
+        model=tmp_path / "sfm",
+        report=tmp_path / "cameras.json",
+        camera=camera,
+        crop=CROP,
+    )
+
+
 def test_known_camera_is_kept_and_a_bad_frame_is_listed_as_failed(clip, tmp_path):
     images, gt = clip
     local = tmp_path / "images"
@@ -133,18 +150,11 @@ def test_known_camera_is_kept_and_a_bad_frame_is_listed_as_failed(clip, tmp_path
     noise = np.random.default_rng(0).integers(0, 256, (H, W, 3), dtype=np.uint8)
     cv2.imwrite(str(local / "000099.png"), noise)
     K = np.array(gt["K"])
-    crop = [10, 20, 10 + W, 20 + H]
     params = [K[0, 0], K[1, 1], K[0, 2] + 10, K[1, 2] + 20, 0.0, 0.0, 0.0, 0.0]
     camera = {"model": "OPENCV", "params": params}
-    out = sfm.run(
-        conf={"num_threads": 2},
-        images=local,
-        model=tmp_path / "sfm",
-        report=tmp_path / "cameras.json",
-        camera=camera,
-        crop=crop,
-    )
+    out = run_with_camera(local, tmp_path, camera)
     cameras = read_json(tmp_path / "cameras.json")
+    assert cameras["calibration"] == "dive.yaml"
     assert "000099" in cameras["failed"]
     s = score({**cameras, "failed": []}, gt)
     np.testing.assert_allclose(s["K"], K, atol=1e-6)
@@ -152,6 +162,22 @@ def test_known_camera_is_kept_and_a_bad_frame_is_listed_as_failed(clip, tmp_path
     np.testing.assert_allclose(cameras["camera"]["params"][4:], 0.0)
     assert s["rms"] < 0.01, s
     assert out == tmp_path / "cameras.json"
+
+
+def test_a_given_principal_point_is_held_and_the_rest_of_the_lens_estimated(clip, tmp_path):
+    """The dive gives the principal point of the uncropped frame alone: sfm holds it (moved
+    into the crop, COLMAP's half pixel on the way in and out) and estimates f and distortion."""
+    images, gt = clip
+    K = np.array(gt["K"])
+    run_with_camera(images, tmp_path, {"principal_point": [K[0, 2] + 10, K[1, 2] + 20]})
+    cameras = read_json(tmp_path / "cameras.json")
+    assert cameras["calibration"] == "principal point from dive.yaml"
+    assert cameras["camera"]["model"] == "RADIAL"
+    np.testing.assert_allclose(cameras["camera"]["params"][1:3], K[:2, 2], atol=1e-9)
+    pp = pycolmap.Reconstruction(tmp_path / "sfm").cameras[1].params[1:3]
+    np.testing.assert_allclose(pp, K[:2, 2] + 0.5, atol=1e-9)
+    s = score(cameras, gt)
+    assert s["rms"] < 0.01 and abs(s["focal"]) < 0.05, s  # f starts at 0.7 x 480 px: 35 % off
 
 
 def test_matching_mode_and_camera_checks():
@@ -169,6 +195,19 @@ def test_matching_mode_and_camera_checks():
         colmap_camera.known_camera({"model": "OPENCV", "params": [1, 2, 3, 4]})
     with pytest.raises(ValueError, match="camera.model"):
         colmap_camera.known_camera({"model": "KANNALA", "params": [1, 2, 3, 4]})
+    given = {"principal_point": [320, 240]}
+    assert colmap_camera.known_camera(given) is None
+    assert colmap_camera.given_principal_point(given, [20, 10, 0, 0]) == [300.5, 230.5]
+    assert colmap_camera.given_principal_point(None) is None
+    with pytest.raises(ValueError, match="either 'params'"):
+        colmap_camera.given_principal_point({**given, "params": [500, 320, 240]})
+    with pytest.raises(ValueError, match="expected \\[cx, cy\\]"):
+        colmap_camera.given_principal_point({"principal_point": [320, float("nan")]})
+    with pytest.raises(ValueError, match="camera.model"):
+        colmap_camera.given_principal_point({**given, "model": "KANNALA"})
+    dive = {"name": "d", "date": "2023-05-01", "camera": {**given, "model": "RADIAL"}}
+    assert schema_errors(dive, "dive", "dive.yaml") == []
+    assert schema_errors({**dive, "camera": {"model": "RADIAL"}}, "dive", "dive.yaml")
     opencv = {"model": "OPENCV", "params": [500, 510, 320, 240, -0.2, 0.05, 0.001, 0.0]}
     assert colmap_camera.known_camera(opencv, [20, 10, 0, 0])[1] == [
         500.0, 510.0, 300.5, 230.5, -0.2, 0.05, 0.001, 0.0
@@ -315,10 +354,23 @@ def test_final_adjustment_keeps_the_focal_length_where_highlights_slide_over_the
     errors = {}
     for loss in ("cauchy", "trivial"):
         rec, true = highlight_orbit(0.06, seed)
-        sfm.refine_principal_point(rec, {**conf, "final_loss": loss})
+        sfm.final_adjustment(rec, {**conf, "final_loss": loss})
         f, cx, cy = rec.cameras[1].params[:3]
         errors[loss] = (f / true[0] - 1.0, cy - true[2])
     # The shipped robust loss holds f within 0.3 % and cy within 2.5 px; squared residuals
     # let the sliding highlights pull f 0.6-0.9 % short and cy 7-10 px down.
     assert abs(errors["cauchy"][0]) < 0.003 and abs(errors["cauchy"][1]) < 2.5
     assert abs(errors["trivial"][0]) > 0.006 and abs(errors["trivial"][1]) > 6.0
+
+
+@pytest.mark.parametrize("seed", [1, 3])
+def test_final_adjustment_holds_a_given_principal_point_and_still_finds_f(seed):
+    """Where the dive gives the principal point, the last adjustment keeps it to the last
+    digit and still recovers the focal length the mapper left 2 % long."""
+    conf = {**sfm.default_conf, "num_threads": 1}
+    rec, true = highlight_orbit(0.06, seed)
+    rec.cameras[1].params = [1.02 * true[0], true[1], true[2], *true[3:]]
+    sfm.final_adjustment(rec, conf, refine_principal_point=False)
+    f, cx, cy = rec.cameras[1].params[:3]
+    assert (cx, cy) == (true[1], true[2])
+    assert abs(f / true[0] - 1.0) < 0.003, f

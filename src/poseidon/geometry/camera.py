@@ -52,7 +52,10 @@ CAMERA_MODELS = {
 
 
 def camera_error(camera: dict) -> str | None:
-    """What is wrong with a ``{model, params}`` camera, or None."""
+    """What is wrong with a ``{model, params}`` camera, or with a ``{principal_point}`` one
+    (``model`` optional: the model whose other parameters are estimated), or None."""
+    if "principal_point" in camera:
+        return _principal_point_error(camera)
     model, params = camera.get("model"), camera.get("params") or []
     if model not in CAMERA_MODELS:
         return f"key 'camera.model': expected one of {', '.join(CAMERA_MODELS)}, got {model!r}"
@@ -65,4 +68,19 @@ def camera_error(camera: dict) -> str | None:
     focal = [p for n, p in zip(names, params, strict=True) if n in ("f", "fx", "fy")]
     if min(focal) <= 0:
         return f"key 'camera.params': focal lengths must be positive, got {focal}"
+    return None
+
+
+def _principal_point_error(camera: dict) -> str | None:
+    pp, model = camera["principal_point"], camera.get("model")
+    if "params" in camera:
+        return "key 'camera': give either 'params' (the whole calibration) or 'principal_point'"
+    if model is not None and model not in CAMERA_MODELS:
+        return f"key 'camera.model': expected one of {', '.join(CAMERA_MODELS)}, got {model!r}"
+    if (
+        not isinstance(pp, list | tuple)
+        or len(pp) != 2
+        or not all(isinstance(v, int | float) and np.isfinite(v) for v in pp)
+    ):
+        return f"key 'camera.principal_point': expected [cx, cy] in pixels, got {pp!r}"
     return None

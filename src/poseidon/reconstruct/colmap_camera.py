@@ -26,7 +26,7 @@ def known_camera(camera: dict | None, crop: list[int] | None = None) -> tuple[st
     order (e.g. OPENCV: ``[fx, fy, cx, cy, k1, k2, p1, p2]``) and OpenCV pixels (the centre of
     the first pixel is 0, 0); ``crop`` is the dive's ``[x0, y0, x1, y1]``.
     """
-    if not camera:
+    if not camera or "params" not in camera:
         return None
     why = camera_error(camera)
     if why:
@@ -38,6 +38,20 @@ def known_camera(camera: dict | None, crop: list[int] | None = None) -> tuple[st
     params[ix] += 0.5 - x0
     params[iy] += 0.5 - y0
     return model, params
+
+
+def given_principal_point(camera: dict | None, crop: list[int] | None = None) -> list | None:
+    """COLMAP (cx, cy) of dive.yaml's ``camera: {principal_point: [cx, cy]}`` (OpenCV pixels of
+    the full frame), moved into the crop; None where the camera gives no principal point alone.
+    """
+    if not camera or "principal_point" not in camera:
+        return None
+    why = camera_error(camera)
+    if why:
+        raise ValueError(f"dive.yaml {why}")
+    x0, y0 = (crop[0], crop[1]) if crop else (0, 0)
+    cx, cy = (float(v) for v in camera["principal_point"])
+    return [cx + 0.5 - x0, cy + 0.5 - y0]
 
 
 def camera_dict(cam: pycolmap.Camera) -> dict:

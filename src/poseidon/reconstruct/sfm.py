@@ -3,7 +3,8 @@
 SIFT on contrast-equalised frames (deep-sea footage is dark and flat), matching of neighbours
 in time plus loop partners found by retrieval (:mod:`poseidon.reconstruct.pairs`), incremental
 mapping with one shared camera: unknown intrinsics (focal length, radial distortion, then the
-principal point) are refined, the dive's known camera is held fixed. The largest model is
+principal point) are refined, the dive's known camera is held fixed, and a principal point the
+dive gives alone is held while the rest of the lens is refined. The largest model is
 kept; the undistort stage then takes its lens out of the frames.
 
 COLMAP's sequential matcher (and the retrieval schedule's time window) pairs images by database
@@ -31,7 +32,12 @@ from poseidon.core.gpu import cuda_unavailable
 from poseidon.core.io import write_json
 from poseidon.geometry.transforms import invert
 from poseidon.reconstruct import pairs
-from poseidon.reconstruct.colmap_camera import camera_dict, known_camera, to_opencv
+from poseidon.reconstruct.colmap_camera import (
+    camera_dict,
+    given_principal_point,
+    known_camera,
+    to_opencv,
+)
 
 IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg"}
 
@@ -237,13 +243,19 @@ def map_incremental(
     return max(models.values(), key=lambda r: (r.num_reg_images(), r.num_points3D()))
 
 
-def _set_focal_prior(database: Path, factor: float) -> None:
-    """The shared camera's focal length (its starting value) at ``factor`` x the larger side."""
+def _set_camera_start(
+    database: Path, factor: float | None = None, principal_point: list | None = None
+) -> None:
+    """The shared camera's starting focal length, ``factor`` x the larger side, and principal
+    point (COLMAP pixels); None leaves either as it is."""
     db = pycolmap.Database.open(database)
     try:
         cam = db.read_camera(1)
         params = cam.params.copy()
-        params[cam.focal_length_idxs()] = factor * max(cam.width, cam.height)
+        if factor is not None:
+            params[cam.focal_length_idxs()] = factor * max(cam.width, cam.height)
+        if principal_point is not None:
+            params[cam.principal_point_idxs()] = principal_point
         cam.params = params
         db.update_camera(cam)
     finally:
@@ -282,7 +294,7 @@ def map_robustly(
                 file=sys.stderr,
             )
         if factor is not None and k:
-            _set_focal_prior(database, factor)
+            _set_camera_start(database, factor)
         out = Path(work_dir) / f"models-{k}"
         out.mkdir()
         try:
@@ -297,15 +309,18 @@ def map_robustly(
     return best
 
 
-def refine_principal_point(rec: pycolmap.Reconstruction, conf: dict) -> None:
-    """Global bundle adjustment of the whole model with f, cx and cy free, under the robust
-    ``final_loss`` (scale ``final_loss_scale_px``). Features whose image position moves with
+def final_adjustment(
+    rec: pycolmap.Reconstruction, conf: dict, refine_principal_point: bool = True
+) -> None:
+    """Global bundle adjustment of the whole model with the lens free (the principal point
+    too where ``refine_principal_point``), under the robust ``final_loss`` (scale
+    ``final_loss_scale_px``). Features whose image position moves with
     the camera (highlights and lamp shadows on the object) are no gross outliers, but under
     squared residuals they pull f, the principal point and the poses together along the
     clip's weakest direction: with the true poses held, a clip's f came out 0.03 % off, free
     1.27 % off at the same reprojection error."""
     opts = pycolmap.BundleAdjustmentOptions()
-    opts.refine_principal_point = True
+    opts.refine_principal_point = refine_principal_point
     opts.print_summary = False
     opts.ceres.loss_function_type = getattr(pycolmap.LossFunctionType, conf["final_loss"].upper())
     opts.ceres.loss_function_scale = conf["final_loss_scale_px"]
@@ -385,13 +400,16 @@ def run(
         conf["num_threads"] = threads
     image_dir, output_dir = Path(images), Path(model)
     known = known_camera(camera, crop)
+    principal_point = given_principal_point(camera, crop)
+    if principal_point is not None and camera.get("model"):
+        conf["camera_model"] = camera["model"]
     if output_dir.exists():
         shutil.rmtree(output_dir)
     output_dir.mkdir(parents=True)
     names = sorted(p.name for p in image_dir.iterdir()) if image_dir.is_dir() else []
     try:
         names = list_images(image_dir)
-        result = reconstruct(conf, image_dir, output_dir, names, known)
+        result = reconstruct(conf, image_dir, output_dir, names, known, principal_point)
     except SfmError as exc:
         print(f"sfm failed: {exc}", file=sys.stderr)
         result = failed_report(names, f"sfm: {exc}")
@@ -413,9 +431,16 @@ def failed_report(names: list[str], status: str) -> dict:
 
 
 def reconstruct(
-    conf: dict, image_dir: Path, output_dir: Path, names: list[str], known: tuple | None
+    conf: dict,
+    image_dir: Path,
+    output_dir: Path,
+    names: list[str],
+    known: tuple | None,
+    principal_point: list | None = None,
 ) -> dict:
-    """SIFT, matching and incremental mapping into ``output_dir``; the sfm.json content."""
+    """SIFT, matching and incremental mapping into ``output_dir``; the sfm.json content.
+    ``known``: the dive's whole camera (model, params), held fixed; ``principal_point``: the
+    dive's principal point alone (COLMAP pixels), held while the rest of the lens is refined."""
     mode = matching_mode(conf)
     database = output_dir / "database.db"
     pycolmap.set_random_seed(conf["seed"])
@@ -426,6 +451,8 @@ def reconstruct(
         if conf["clahe_clip"] > 0:
             features_dir = _contrast_copies(image_dir, names, tmp, conf["clahe_clip"])
         create_database(database, features_dir, names, reader)
+        if principal_point is not None:
+            _set_camera_start(database, principal_point=principal_point)
         extract(database, features_dir, names, conf, reader)
         n_pairs = match(database, mode, conf, tmp)
         rec = map_robustly(database, image_dir, tmp, conf, len(names), known is not None)
@@ -437,8 +464,17 @@ def reconstruct(
             "(turbid water, marine snow, a bare floor, or a camera moving too fast)"
         )
     enough = rec.num_reg_images() >= conf["principal_point_min_frames"]
-    if conf["refine_principal_point"] and enough and known is None:
-        refine_principal_point(rec, conf)
+    if known is None and principal_point is not None:
+        final_adjustment(rec, conf, refine_principal_point=False)
+    elif known is None and conf["refine_principal_point"] and enough:
+        final_adjustment(rec, conf)
     rec.write(output_dir)
     device = "cuda" if sift_device(conf) == pycolmap.Device.cuda else "cpu"
-    return {**cameras_report(rec, names), "matching": mode, "n_pairs": n_pairs, "device": device}
+    lens = "dive.yaml" if known else "principal point from dive.yaml" if principal_point else None
+    return {
+        **cameras_report(rec, names),
+        "calibration": lens or "estimated",
+        "matching": mode,
+        "n_pairs": n_pairs,
+        "device": device,
+    }

@@ -22,8 +22,10 @@ properties:
   camera:
     description: >-
       Known calibration of the full frame in COLMAP's terms (parameter order of the model,
-      OpenCV pixels), e.g. {model: OPENCV, params: [fx, fy, cx, cy, k1, k2, p1, p2]}; null lets
-      structure-from-motion estimate it.
+      OpenCV pixels), e.g. {model: OPENCV, params: [fx, fy, cx, cy, k1, k2, p1, p2]}, held
+      fixed; or only its principal point, {principal_point: [cx, cy]} (and optionally the
+      model), held while structure-from-motion estimates the focal length and distortion; null
+      lets structure-from-motion estimate all of it.
     type: [object, "null"]
     properties:
       model:
@@ -33,7 +35,14 @@ properties:
         items: {type: number}
         minItems: 3
         maxItems: 12
-    required: [model, params]
+      principal_point:
+        type: array
+        items: {type: number}
+        minItems: 2
+        maxItems: 2
+    anyOf:
+      - required: [model, params]
+      - required: [principal_point]
     additionalProperties: false
   frame_step_s:
     description: Sampling step in seconds for video clips.
