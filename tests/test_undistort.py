@@ -169,6 +169,8 @@ def test_grid_lines_bent_by_the_lens_are_straight_after_undistortion(wide_clip, 
     estimated = read_json(root / "cameras.json")["camera"]
     known = read_json(known_clip / "cameras.json")["camera"]
     assert estimated["removed"] and estimated["max_shift_px"] > 50
+    assert read_json(root / "cameras.json")["calibration"] == "estimated"
+    assert read_json(known_clip / "cameras.json")["calibration"] == "dive.yaml"
     warp = LensWarp(lens)
     rows = []
     for line in grid_lines(lens):

@@ -239,6 +239,7 @@ def run(
     out = {
         **cameras_report(rec, [], report["reprojection_error_px"]),
         "stage": "undistort",
+        "calibration": report.get("calibration", "estimated"),
         "camera": camera,
         "failed": report["failed"],
     }
