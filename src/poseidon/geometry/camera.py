@@ -72,6 +72,7 @@ def camera_error(camera: dict) -> str | None:
 
 
 def _principal_point_error(camera: dict) -> str | None:
+    """What is wrong with a ``{principal_point: [cx, cy], model?}`` camera, or None."""
     pp, model = camera["principal_point"], camera.get("model")
     if "params" in camera:
         return "key 'camera': give either 'params' (the whole calibration) or 'principal_point'"
@@ -80,7 +81,9 @@ def _principal_point_error(camera: dict) -> str | None:
     if (
         not isinstance(pp, list | tuple)
         or len(pp) != 2
-        or not all(isinstance(v, int | float) and np.isfinite(v) for v in pp)
+        or not all(
+            isinstance(v, int | float) and not isinstance(v, bool) and np.isfinite(v) for v in pp
+        )
     ):
         return f"key 'camera.principal_point': expected [cx, cy] in pixels, got {pp!r}"
     return None

@@ -314,11 +314,11 @@ def final_adjustment(
 ) -> None:
     """Global bundle adjustment of the whole model with the lens free (the principal point
     too where ``refine_principal_point``), under the robust ``final_loss`` (scale
-    ``final_loss_scale_px``). Features whose image position moves with
-    the camera (highlights and lamp shadows on the object) are no gross outliers, but under
-    squared residuals they pull f, the principal point and the poses together along the
-    clip's weakest direction: with the true poses held, a clip's f came out 0.03 % off, free
-    1.27 % off at the same reprojection error."""
+    ``final_loss_scale_px``). Features whose image position moves with the camera
+    (highlights and lamp shadows on the object) are no gross outliers, but under squared
+    residuals they pull f, the principal point and the poses together along the clip's
+    weakest direction: with the true poses held, a clip's f came out 0.03 % off, free 1.27 %
+    off at the same reprojection error."""
     opts = pycolmap.BundleAdjustmentOptions()
     opts.refine_principal_point = refine_principal_point
     opts.print_summary = False
@@ -470,10 +470,14 @@ def reconstruct(
         final_adjustment(rec, conf)
     rec.write(output_dir)
     device = "cuda" if sift_device(conf) == pycolmap.Device.cuda else "cpu"
-    lens = "dive.yaml" if known else "principal point from dive.yaml" if principal_point else None
+    calibration = "estimated"
+    if known is not None:
+        calibration = "dive.yaml"
+    elif principal_point is not None:
+        calibration = "principal point from dive.yaml"
     return {
         **cameras_report(rec, names),
-        "calibration": lens or "estimated",
+        "calibration": calibration,
         "matching": mode,
         "n_pairs": n_pairs,
         "device": device,
