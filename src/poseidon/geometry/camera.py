@@ -58,7 +58,7 @@ def camera_error(camera: dict) -> str | None:
         return _principal_point_error(camera)
     model, params = camera.get("model"), camera.get("params") or []
     if model not in CAMERA_MODELS:
-        return f"key 'camera.model': expected one of {', '.join(CAMERA_MODELS)}, got {model!r}"
+        return _model_error(model)
     names = CAMERA_MODELS[model].split(", ")
     if len(params) != len(names):
         return (
@@ -71,13 +71,17 @@ def camera_error(camera: dict) -> str | None:
     return None
 
 
+def _model_error(model) -> str:
+    return f"key 'camera.model': expected one of {', '.join(CAMERA_MODELS)}, got {model!r}"
+
+
 def _principal_point_error(camera: dict) -> str | None:
     """What is wrong with a ``{principal_point: [cx, cy], model?}`` camera, or None."""
     pp, model = camera["principal_point"], camera.get("model")
     if "params" in camera:
         return "key 'camera': give either 'params' (the whole calibration) or 'principal_point'"
     if model is not None and model not in CAMERA_MODELS:
-        return f"key 'camera.model': expected one of {', '.join(CAMERA_MODELS)}, got {model!r}"
+        return _model_error(model)
     if (
         not isinstance(pp, list | tuple)
         or len(pp) != 2
