@@ -41,6 +41,7 @@ from scipy.spatial.transform import Rotation
 from poseidon.core.io import read_json, write_json
 from poseidon.core.ply import read_ply
 from poseidon.geometry.align import align_cameras, alignment_rms, sim3_matrix
+from poseidon.geometry.distance import surface_distance
 from poseidon.geometry.render import Renderer
 from poseidon.geometry.transforms import apply, invert
 from poseidon.inputs.cad import load_registry
@@ -158,10 +159,10 @@ def refine_on_scene(points: np.ndarray, meshes, tols=(0.05, 0.03, 0.02)) -> np.n
 
 def cloud_figures(dense_pts, obj_pts, obj_mesh, floor_mesh, seen) -> dict:
     """Accuracy, coverage, precision and recall of the dense and object clouds (truth frame)."""
-    d_dense_obj = segment_cloud.surface_distance(dense_pts, [obj_mesh])
-    d_dense_floor = segment_cloud.surface_distance(dense_pts, [floor_mesh])
+    d_dense_obj = surface_distance(dense_pts, [obj_mesh])
+    d_dense_floor = surface_distance(dense_pts, [floor_mesh])
     near, _ = cKDTree(dense_pts).query(seen, workers=2)
-    d_obj = segment_cloud.surface_distance(obj_pts, [obj_mesh])
+    d_obj = surface_distance(obj_pts, [obj_mesh])
     on_object = (d_dense_obj < TOL_M) & (d_dense_obj < d_dense_floor)
     in_object_cloud = np.zeros(len(dense_pts), bool)
     if len(obj_pts):

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import trimesh
 import yaml
+from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from conftest import REPO
@@ -56,8 +57,9 @@ def test_terms_read_the_evidence():
     assert t["size_mismatch"] == pytest.approx(0.12)  # too small or too big alike
     assert t["cloud_mostly_unexplained"] is None  # whether ICP ran is not said
     refined = terms({**EVIDENCE, "icp_refined": True, "cloud_fit_fraction": 0.3})
-    assert refined["cloud_mostly_unexplained"] == pytest.approx(0.2)
-    assert terms({**EVIDENCE, "icp_refined": True})["cloud_mostly_unexplained"] == 0.0
+    assert refined["cloud_mostly_unexplained"] == pytest.approx(0.35)
+    fits = terms({**EVIDENCE, "icp_refined": True, "cloud_fit_fraction": 0.7})
+    assert fits["cloud_mostly_unexplained"] == 0.0
     monocular = terms({**EVIDENCE, "icp_refined": False, "cloud_fit_fraction": 0.3})
     assert monocular["cloud_mostly_unexplained"] == 0.0
     unseen = terms({**EVIDENCE, "icp_refined": True, "cad_seen_fraction": 0.1})
@@ -147,18 +149,25 @@ def test_floor_coverage_counts_the_sides_holding_floor():
 
 
 def test_cloud_support_of_a_half_seen_and_a_misplaced_cylinder():
+    """A drum (0.3 m radius, 1 m long) lying on the floor, its +y half seen with 5 mm noise,
+    the CAD sampled as burial samples it (3000 points, 2.9 cm apart). On the right pose the
+    whole cloud is within 2 cm of the CAD's surface, where the distance to the nearest
+    sample left 0.2-0.5 of such clouds out; 15 cm to the side, most of it is not."""
     mesh = trimesh.creation.cylinder(radius=0.3, height=1.0, sections=64)
-    surface, _ = trimesh.sample.sample_surface(mesh, 4000, seed=0)
+    surface, _ = trimesh.sample.sample_surface(mesh, 3000, seed=0)
     T = make_T(Rotation.from_euler("y", 90, degrees=True).as_matrix(), [0, 0, 0.5])
-    posed = apply(T, surface)
-    # the floor at z = 0 leaves the whole drum above it; the cloud sees its +y half
+    pts, _ = trimesh.sample.sample_surface(mesh, 6000, seed=1)
+    posed = apply(T, pts)
     cloud = posed[posed[:, 1] > 0]
-    s = cloud_support(surface, T, cloud, np.eye(4), 0.02)
-    assert s["cloud_fit_fraction"] == 1.0 and s["cloud_fit_rmse_m"] < 0.02
+    cloud = cloud + np.random.default_rng(2).normal(scale=0.005, size=cloud.shape)
+    s = cloud_support(mesh, surface, T, cloud, np.eye(4), 0.02)
+    assert s["cloud_fit_fraction"] > 0.99 and s["cloud_fit_rmse_m"] < 0.007
+    to_samples = cKDTree(apply(T, surface)).query(cloud)[0]
+    assert np.mean(to_samples < 0.02) < 0.9  # what the samples' spacing made of it
     assert s["cad_seen_fraction"] == pytest.approx(0.5, abs=0.05)
-    moved = cloud_support(surface, T, cloud + [0, 0.15, 0], np.eye(4), 0.02)
+    moved = cloud_support(mesh, surface, T, cloud + [0, 0.15, 0], np.eye(4), 0.02)
     assert moved["cloud_fit_fraction"] < 0.5 and moved["cad_seen_fraction"] < 0.3
-    empty = cloud_support(surface, T, np.zeros((0, 3)), np.eye(4), 0.02)
+    empty = cloud_support(mesh, surface, T, np.zeros((0, 3)), np.eye(4), 0.02)
     assert empty["cloud_fit_rmse_m"] is None and empty["cad_seen_fraction"] == 0.0
 
 
@@ -189,9 +198,10 @@ def test_cloud_size_ratio_reads_a_wrong_scale_off_a_half_buried_drum(k):
 
 
 def half_buried_drum():
-    """A drum lying half buried: CAD surface samples, its true pose, its cloud (the upper
+    """A drum lying half buried: its CAD, surface samples, its true pose, its cloud (the upper
     surface seen, 4 mm noise, plus the floor the segmentation took in around it: 30 % of the
-    cloud, as on good synthetic objects) and evidence as clean as on a right pose."""
+    cloud, near the most a right pose left unexplained on the synthetic dives, 0.31) and
+    evidence as clean as on a right pose."""
     mesh = trimesh.creation.cylinder(radius=0.3, height=1.0, sections=64)
     surface, _ = trimesh.sample.sample_surface(mesh, 4000, seed=0)
     rng = np.random.default_rng(5)
@@ -218,7 +228,7 @@ def half_buried_drum():
         "silhouette_iou_monocular": 0.8,
         "upright_slenderness": 0.4,  # lying half sunk: 0.38 m up, 1.07 m long
     }
-    return surface, T_true, cloud, clean
+    return mesh, surface, T_true, cloud, clean
 
 
 def test_an_icp_fit_beside_most_of_the_cloud_is_flagged_with_the_shipped_weights():
@@ -227,10 +237,10 @@ def test_an_icp_fit_beside_most_of_the_cloud_is_flagged_with_the_shipped_weights
     term as clean as on the right pose): flagged, by the share of the cloud it leaves
     unexplained alone (most of the CAD is unseen there too, which flags it as well)."""
     conf = yaml.safe_load((REPO / "config/config.yaml").read_text())["burial"]["confidence"]
-    surface, T_true, cloud, clean = half_buried_drum()
-    right = {**clean, **cloud_support(surface, T_true, cloud, np.eye(4), 0.02)}
+    mesh, surface, T_true, cloud, clean = half_buried_drum()
+    right = {**clean, **cloud_support(mesh, surface, T_true, cloud, np.eye(4), 0.02)}
     T_beside = make_T(T_true[:3, :3], [0.0, 0.3, -0.05])
-    beside = {**clean, **cloud_support(surface, T_beside, cloud, np.eye(4), 0.02)}
+    beside = {**clean, **cloud_support(mesh, surface, T_beside, cloud, np.eye(4), 0.02)}
     assert 0.25 < 1 - right["cloud_fit_fraction"] < 0.45
     assert terms(right)["cloud_mostly_unexplained"] == 0.0
     assert not score(right, conf)["low_confidence"]
@@ -247,11 +257,13 @@ def test_a_cad_held_up_where_the_cameras_saw_nothing_is_flagged_with_the_shipped
     its cloud as well explained as by the right pose, most of the posed CAD has no cloud near
     it: flagged by that share alone, while the right pose leaves the unseen side only."""
     conf = yaml.safe_load((REPO / "config/config.yaml").read_text())["burial"]["confidence"]
-    surface, T_true, cloud, clean = half_buried_drum()
-    right = {**clean, **cloud_support(surface, T_true, cloud, np.eye(4), 0.02)}
+    mesh, surface, T_true, cloud, clean = half_buried_drum()
+    right = {**clean, **cloud_support(mesh, surface, T_true, cloud, np.eye(4), 0.02)}
     held_up = {
         **clean,
-        **cloud_support(surface, make_T(T_true[:3, :3], [0.0, 0.0, 0.3]), cloud, np.eye(4), 0.02),
+        **cloud_support(
+            mesh, surface, make_T(T_true[:3, :3], [0.0, 0.0, 0.3]), cloud, np.eye(4), 0.02
+        ),
         "cloud_fit_fraction": right["cloud_fit_fraction"],
     }
     assert 1 - right["cad_seen_fraction"] < 0.6, right["cad_seen_fraction"]

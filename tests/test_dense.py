@@ -17,6 +17,7 @@ from conftest import sfm_undistort
 from poseidon.core.io import read_json
 from poseidon.core.ply import read_ply
 from poseidon.geometry.align import align_cameras, apply_sim3
+from poseidon.geometry.distance import surface_distance
 from poseidon.geometry.render import Renderer
 from poseidon.geometry.transforms import invert
 from poseidon.inputs.cad import load_registry
@@ -33,7 +34,7 @@ from poseidon.reconstruct.mvs.cpu import (
 )
 from poseidon.reconstruct.mvs.rectify import Rectified
 from poseidon.reconstruct.preprocess import preprocess_images
-from poseidon.reconstruct.segment_cloud import depth_points, load_views, surface_distance
+from poseidon.reconstruct.segment_cloud import depth_points, load_views
 from poseidon.synth import build_scene, generate_dive, plan_dive
 
 SEED, N_FRAMES, W, H = 5, 24, 480, 270

@@ -120,6 +120,7 @@ def run(
         sized = pose.get("size_correction") or {"applied": False, "ratio": None}
         evidence = burial_evidence(
             verts,
+            coat,
             surface,
             pose,
             sc,

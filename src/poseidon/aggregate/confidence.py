@@ -17,11 +17,13 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 
-UNEXPLAINED_KNEE = 0.5
-"""Share of the object cloud that ICP leaves unexplained beyond which the fit has failed: a
-right pose leaves the floor points the segmentation took in and the noise beyond
-``support_tol_m`` (0.16-0.45 of the cloud on most objects within 10 cm of the truth on the
-synthetic dives); more than half means the CAD settled on part of the cloud or beside it."""
+UNEXPLAINED_KNEE = 0.35
+"""Share of the object cloud farther than ``support_tol_m`` from the posed CAD's surface, after
+ICP, beyond which the fit has failed: a right pose leaves the cloud's noise and the floor the
+segmentation took in (at most 0.31 of the cloud on the 23 objects within 5 cm of the truth on
+hard seeds 0-4 and normal seeds 0-9, where the fit is made); 0.45-0.65 means the CAD settled on
+part of the cloud or beside it (three of the six objects there more than 10 cm off; the other
+three show it in their silhouettes)."""
 
 
 def _mostly_unexplained(e: Mapping) -> float:
@@ -141,12 +143,11 @@ CONFIDENCE_CONF = {
 """Priors of the calibration (benchmarks/calibrate_confidence.py shrinks its fit towards
 them): meters of error per meter of spread, ICP shift, scale or plane scatter; 5 cm for a
 floor seen on no side or a cloud the CAD does not explain at all, 10 cm of error per tenth of
-the cloud left unexplained by ICP beyond half of it (8 of the 10 objects more than 10 cm off
-after ICP on hard synthetic dives left 0.55-0.86 of it), as much per tenth of the posed CAD
-unseen beyond 0.7 of it, 10 cm for a scale fitted on
-none of the hypotheses, 0.1 m per unit of size mismatch (a cloud 10 % too big for the CAD is a
-scale 10 % off; the burial stage reads the depth at the object's own size, so what is left is
-the risk that the similarity slid, 1 cm per 10 %); 10 cm per tenth of silhouette IoU below
+the cloud left unexplained by ICP beyond :data:`UNEXPLAINED_KNEE`, as much per tenth of the
+posed CAD unseen beyond 0.7 of it, 10 cm for a scale fitted on none of the hypotheses, 0.1 m
+per unit of size mismatch (a cloud 10 % too big for the CAD is a scale 10 % off; the burial
+stage reads the depth at the object's own size, so what is left is the risk that the
+similarity slid, 1 cm per 10 %); 10 cm per tenth of silhouette IoU below
 :data:`SILHOUETTE_KNEE`, as for the unexplained cloud; the silhouette's whole miss (1 - IoU)
 with no weight (a mask's own error is in it); 10 cm per unit of upright slenderness beyond
 :data:`SLENDER_KNEE` (a size error of a few per cent on a 0.2 m width, taken over a visible

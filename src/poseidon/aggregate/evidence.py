@@ -10,10 +10,12 @@ object cloud, or the object in the cloud is not the CAD's size (the scale is wro
 from __future__ import annotations
 
 import numpy as np
+import trimesh
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from poseidon.aggregate.measures import burial_depth
+from poseidon.geometry.distance import surface_distance
 from poseidon.geometry.transforms import apply, invert
 
 
@@ -81,6 +83,7 @@ def floor_coverage(
 
 
 def cloud_support(
+    mesh_obj,
     surface_obj: np.ndarray,
     T_obj2world: np.ndarray,
     cloud: np.ndarray,
@@ -89,17 +92,22 @@ def cloud_support(
 ) -> dict:
     """How well the posed CAD and the object cloud explain each other.
 
-    ``cad_seen_fraction``: of the CAD surface samples above the floor, those with a cloud
-    point within ``tolerance`` (the part of the object the cloud pins down);
+    ``cad_seen_fraction``: of the CAD surface samples ``surface_obj`` above the floor, those
+    with a cloud point within ``tolerance`` (the part of the object the cloud pins down);
     ``cloud_fit_fraction``: of the cloud points, those within ``tolerance`` of the posed CAD
-    samples; ``cloud_fit_rmse_m``: RMS distance of those fitting points.
+    surface (``mesh_obj``, a trimesh in the object frame; the exact distance, not the one to
+    the samples, whose spacing grows with the CAD's area and took a right pose on a drum for
+    a poor one); ``cloud_fit_rmse_m``: RMS distance of those fitting points.
     """
     if len(cloud) == 0:
         return {"cad_seen_fraction": 0.0, "cloud_fit_fraction": 0.0, "cloud_fit_rmse_m": None}
     posed = apply(T_obj2world, surface_obj)
     above = apply(invert(T_floor2world), posed)[:, 2] > 0
     d_cad, _ = cKDTree(cloud).query(posed[above]) if above.any() else (np.zeros(0), None)
-    d_cloud, _ = cKDTree(posed).query(cloud)
+    posed_mesh = trimesh.Trimesh(
+        apply(T_obj2world, mesh_obj.vertices), mesh_obj.faces, process=False
+    )
+    d_cloud = surface_distance(cloud, [posed_mesh])
     fit = d_cloud < tolerance
     return {
         "cad_seen_fraction": float(np.mean(d_cad < tolerance)) if len(d_cad) else 0.0,
@@ -185,6 +193,7 @@ def upright_slenderness(verts_obj: np.ndarray, T_obj2floor: np.ndarray) -> dict:
 
 def burial_evidence(
     mesh_vertices: np.ndarray,
+    coat,
     surface: np.ndarray,
     pose: dict,
     scale: dict,
@@ -199,12 +208,13 @@ def burial_evidence(
 ) -> dict:
     """The evidence of one object (see docs/CONTRACTS.md, burial.json ``evidence``).
 
-    ``pose``/``scale``: pose.json and scale.json; ``surface``: CAD surface samples (object
-    frame); clouds and cameras in the scaled world (m); ``depth``/``height``: the burial depth
-    and oriented height of the posed CAD (before any size correction); ``size_ratio``: the
-    ``k`` of :func:`cloud_similarity`. ``conf``: ``floor_radius_m``, ``support_tol_m``,
-    ``bootstrap``, ``seed``. Also returns the frame-bootstrap std of the depth, used for the
-    interval.
+    ``mesh_vertices``: the bare CAD's; ``coat``: the CAD grown by the crust, as ICP fitted it
+    (a trimesh), ``surface`` its surface samples (object frame); ``pose``/``scale``: pose.json
+    and scale.json; clouds and cameras in the scaled world (m); ``depth``/``height``: the
+    burial depth and oriented height of the posed CAD (before any size correction);
+    ``size_ratio``: the ``k`` of :func:`cloud_similarity`. ``conf``: ``floor_radius_m``,
+    ``support_tol_m``, ``bootstrap``, ``seed``. Also returns the frame-bootstrap std of the
+    depth, used for the interval.
     """
     W2F = invert(T_floor2world)
     T_final = np.asarray(pose["T_obj2world"], dtype=float)
@@ -238,7 +248,7 @@ def burial_evidence(
         "rotation_spread_rad": pose.get("rotation_spread_rad"),
         "camera_height_m": camera_height,
         "floor_coverage": floor_coverage(floor_f, footprint + 0.05, conf["floor_radius_m"]),
-        **cloud_support(surface, T_final, cloud_object, T_floor2world, conf["support_tol_m"]),
+        **cloud_support(coat, surface, T_final, cloud_object, T_floor2world, conf["support_tol_m"]),
         "cloud_size_ratio": size_ratio,
         "silhouette_fit_median": float(np.median(fits)) if fits else None,
     }

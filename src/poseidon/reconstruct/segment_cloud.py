@@ -144,20 +144,6 @@ def depth_points(
     return np.einsum("nj,kj->nk", cam, T_cam2world[:3, :3]) + T_cam2world[:3, 3]
 
 
-def surface_distance(points: np.ndarray, meshes) -> np.ndarray:
-    """Distance of each point to the nearest surface of the (trimesh) meshes, same frame."""
-    import open3d as o3d
-
-    scene = o3d.t.geometry.RaycastingScene()
-    for mesh in meshes:
-        scene.add_triangles(
-            o3d.core.Tensor(np.asarray(mesh.vertices, np.float32)),
-            o3d.core.Tensor(np.asarray(mesh.faces, np.uint32)),
-        )
-    query = o3d.core.Tensor(np.asarray(points, np.float32).reshape(-1, 3))
-    return scene.compute_distance(query).numpy().astype(float)
-
-
 def statistical_outliers(
     points: np.ndarray, neighbors: int = 20, std_ratio: float = 2.0, workers: int = 1
 ) -> np.ndarray:
