@@ -440,7 +440,8 @@ burial:
   # reported on hard seeds 5-9 and 10-14 and normal seeds 0-9 and 10-19, which the fit never
   # saw: benchmarks/figures/calibrate_confidence-832-*.json (README). Fitted before the dense
   # edge trim (01a7f66); on the trimmed clouds every set is data it never saw: with it, every
-  # object more than 10 cm off is flagged on all five sets (eval_workflow-*-5606e28.json).
+  # object more than 10 cm off is flagged on all five sets (eval_workflow-*-5606e28.json, and
+  # with the cloud's fit measured to the CAD's surface, eval_workflow-*-7a4d560.json).
   # Calibrated for refine_pose.icp: true. With ICP off the flag is not to be relied on (at
   # 5606e28 it caught 0 of 5 hard objects more than 10 cm off on seeds 5-9, 3 of 3 on 10-14).
   confidence:
@@ -457,10 +458,12 @@ burial:
       floor_gap: 0.05
       # Fraction of object-cloud points farther than support_tol_m from the posed CAD.
       cloud_unexplained: 0.0083
-      # That fraction beyond one half, after ICP (0 without ICP) (m per unit): a right pose
-      # leaves 0.16-0.45 of the cloud unexplained on the synthetic dives, most poses more than
-      # 10 cm off 0.55-0.86 (ICP settled on part of the cloud or beside it). Prior 10 cm per
-      # tenth.
+      # That fraction beyond 0.35, after ICP (0 without ICP) (m per unit). The distance is to
+      # the CAD's surface: a right pose leaves at most 0.31 of the cloud unexplained on the
+      # fit's sets (hard 0-4, normal 0-9), three of their six objects more than 10 cm off
+      # 0.45-0.65 (ICP settled on part of the cloud or beside it). Prior 10 cm per tenth.
+      # Fitted when the distance was to 3000 surface samples, with a knee of one half; the
+      # samples' spacing (2.7 cm on a drum) had added 0.2-0.3 to every share.
       cloud_mostly_unexplained: 0.91
       # Fraction of the posed CAD above the floor with no cloud point near it.
       cad_unseen: 0.0
