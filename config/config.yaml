@@ -463,7 +463,8 @@ burial:
       # fit's sets (hard 0-4, normal 0-9), three of their six objects more than 10 cm off
       # 0.45-0.65 (ICP settled on part of the cloud or beside it). Prior 10 cm per tenth.
       # Fitted when the distance was to 3000 surface samples, with a knee of one half; the
-      # samples' spacing (2.7 cm on a drum) had added 0.2-0.3 to every share.
+      # samples' spacing (2.7 cm on a drum) had added about 0.3 to a drum's share, less to
+      # the smaller models'.
       cloud_mostly_unexplained: 0.91
       # Fraction of the posed CAD above the floor with no cloud point near it.
       cad_unseen: 0.0
