@@ -10,7 +10,7 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from conftest import REPO
-from poseidon.aggregate.confidence import predicted_error, score, terms
+from poseidon.aggregate.confidence import UNEXPLAINED_KNEE, predicted_error, score, terms
 from poseidon.aggregate.evidence import (
     cloud_similarity,
     cloud_support,
@@ -18,6 +18,7 @@ from poseidon.aggregate.evidence import (
     frame_bootstrap,
     hypothesis_depths,
     robust_std,
+    upper_half,
     upright_slenderness,
 )
 from poseidon.aggregate.scale import scale_spread
@@ -167,8 +168,19 @@ def test_cloud_support_of_a_half_seen_and_a_misplaced_cylinder():
     assert s["cad_seen_fraction"] == pytest.approx(0.5, abs=0.05)
     moved = cloud_support(mesh, surface, T, cloud + [0, 0.15, 0], np.eye(4), 0.02)
     assert moved["cloud_fit_fraction"] < 0.5 and moved["cad_seen_fraction"] < 0.3
+    assert s["cloud_fit_fraction_upper"] > 0.99 and moved["cloud_fit_fraction_upper"] < 0.5
     empty = cloud_support(mesh, surface, T, np.zeros((0, 3)), np.eye(4), 0.02)
     assert empty["cloud_fit_rmse_m"] is None and empty["cad_seen_fraction"] == 0.0
+
+
+def test_upper_half_is_cut_at_half_the_clouds_height_and_falls_back_to_the_whole_cloud():
+    rng = np.random.default_rng(7)
+    h = np.concatenate([rng.uniform(0.0, 0.6, 995), [5.0] * 5])  # five strays 5 m up
+    upper = upper_half(h)
+    assert abs(h[upper].min() - 0.3) < 0.01  # half the 99th percentile (0.6), not of 5 m
+    assert upper.sum() == pytest.approx(505, abs=30)
+    assert upper_half(h[:60]).all()  # fewer than 50 points above the cut: the whole cloud
+    assert upper_half(-h).all()  # nothing above the floor
 
 
 @pytest.mark.parametrize("k", [0.85, 1.0, 1.12])
@@ -252,10 +264,43 @@ def test_an_icp_fit_beside_most_of_the_cloud_is_flagged_with_the_shipped_weights
     assert not score(beside, {**conf, "weights": weights})["low_confidence"]
 
 
+def test_sediment_at_a_right_fits_base_is_not_taken_for_a_fit_beside_the_cloud():
+    """The half-buried drum with a skirt of sediment along its base that the segmentation
+    took in (a band 0.3-0.45 m from the axis, up to 8 cm above the floor, half the cloud, as
+    near the base of a depth charge on a murky synthetic dive). On the right pose more than
+    the knee of the whole cloud is unexplained, which, read on the whole cloud, flags the
+    object; its upper half, where only the drum can be, is explained, so the shipped weights
+    leave it unflagged. ICP settled beside the cloud leaves most of that upper half
+    unexplained and is still flagged."""
+    conf = yaml.safe_load((REPO / "config/config.yaml").read_text())["burial"]["confidence"]
+    mesh, surface, _, _, clean = half_buried_drum()
+    T_true = make_T(Rotation.from_euler("y", 90, degrees=True).as_matrix(), [0.0, 0.0, 0.0])
+    pts, faces = trimesh.sample.sample_surface(mesh, 12000, seed=1)
+    P, N = apply(T_true, pts), mesh.face_normals[faces] @ T_true[:3, :3].T
+    seen = P[(P[:, 2] > 0.08) & (N[:, 2] > 0.2)]
+    rng = np.random.default_rng(6)
+    n = len(seen)
+    side = rng.uniform(0.31, 0.45, n) * rng.choice([-1, 1], n)
+    skirt = np.column_stack([rng.uniform(-0.55, 0.55, n), side, rng.uniform(0.0, 0.08, n)])
+    cloud = np.vstack([seen, skirt]) + rng.normal(scale=0.004, size=(len(seen) + n, 3))
+    right = {**clean, **cloud_support(mesh, surface, T_true, cloud, np.eye(4), 0.02)}
+    assert 1 - right["cloud_fit_fraction"] > UNEXPLAINED_KNEE + 0.02
+    assert 1 - right["cloud_fit_fraction_upper"] < 0.05
+    whole = {k: v for k, v in right.items() if k != "cloud_fit_fraction_upper"}
+    assert score(whole, conf)["low_confidence"]
+    assert terms(right)["cloud_mostly_unexplained"] == 0.0
+    assert not score(right, conf)["low_confidence"]
+    T_beside = make_T(T_true[:3, :3], [0.0, 0.3, -0.05])
+    beside = {**clean, **cloud_support(mesh, surface, T_beside, cloud, np.eye(4), 0.02)}
+    assert 1 - beside["cloud_fit_fraction_upper"] > 0.5
+    assert score(beside, conf)["low_confidence"]
+
+
 def test_a_cad_held_up_where_the_cameras_saw_nothing_is_flagged_with_the_shipped_weights():
     """The half-buried drum posed whole on the floor (0.3 m up: burial depth 0). Even with
-    its cloud as well explained as by the right pose, most of the posed CAD has no cloud near
-    it: flagged by that share alone, while the right pose leaves the unseen side only."""
+    its cloud (whole and upper half) as well explained as by the right pose, most of the
+    posed CAD has no cloud near it: flagged by that share alone, while the right pose leaves
+    the unseen side only."""
     conf = yaml.safe_load((REPO / "config/config.yaml").read_text())["burial"]["confidence"]
     mesh, surface, T_true, cloud, clean = half_buried_drum()
     right = {**clean, **cloud_support(mesh, surface, T_true, cloud, np.eye(4), 0.02)}
@@ -265,6 +310,7 @@ def test_a_cad_held_up_where_the_cameras_saw_nothing_is_flagged_with_the_shipped
             mesh, surface, make_T(T_true[:3, :3], [0.0, 0.0, 0.3]), cloud, np.eye(4), 0.02
         ),
         "cloud_fit_fraction": right["cloud_fit_fraction"],
+        "cloud_fit_fraction_upper": right["cloud_fit_fraction_upper"],
     }
     assert 1 - right["cad_seen_fraction"] < 0.6, right["cad_seen_fraction"]
     assert terms(right)["cad_mostly_unseen"] == 0.0

@@ -18,20 +18,25 @@ import math
 from collections.abc import Mapping
 
 UNEXPLAINED_KNEE = 0.35
-"""Share of the object cloud farther than ``support_tol_m`` from the posed CAD's surface, after
-ICP, beyond which the fit has failed: a right pose leaves the cloud's noise and the floor the
-segmentation took in (at most 0.31 of the cloud on the 23 objects within 5 cm of the truth on
-hard seeds 0-4 and normal seeds 0-9, where the fit is made); 0.45-0.65 means the CAD settled on
-part of the cloud or beside it (three of the six objects there more than 10 cm off; the other
-three show it in their silhouettes)."""
+"""Share of the upper half of the object cloud (``cloud_fit_fraction_upper``) farther than
+``support_tol_m`` from the posed CAD's surface, after ICP, beyond which the fit has failed:
+a right pose leaves the cloud's noise (at most 0.27 on the 23 objects within 5 cm of the
+truth on hard seeds 0-4 and normal seeds 0-9, where the fit is made); 0.36-0.70 means the CAD
+settled on part of the cloud or beside it (three of the six objects there more than 10 cm
+off; the other three show it in their silhouettes). The lower half is left out: there the
+segmentation takes in floor and sediment around the object's base, which no pose explains
+(a right depth charge half buried on a murky dive left 0.55 of its cloud 3-10 cm above the
+floor unexplained, 0.25 of it 20-40 cm up)."""
 
 
 def _mostly_unexplained(e: Mapping) -> float:
-    """How far the cloud ICP left unexplained exceeds :data:`UNEXPLAINED_KNEE` (0 without
-    ICP: monocular poses are not fitted to the cloud, so their share says little)."""
+    """How far the upper cloud ICP left unexplained exceeds :data:`UNEXPLAINED_KNEE` (0
+    without ICP: monocular poses are not fitted to the cloud, so their share says little).
+    Evidence written before the upper share existed is read on the whole cloud."""
     if not e["icp_refined"]:
         return 0.0
-    return max(1.0 - e["cloud_fit_fraction"] - UNEXPLAINED_KNEE, 0.0)
+    fit = e.get("cloud_fit_fraction_upper", e["cloud_fit_fraction"])
+    return max(1.0 - fit - UNEXPLAINED_KNEE, 0.0)
 
 
 CAD_UNSEEN_KNEE = 0.7

@@ -82,6 +82,18 @@ def floor_coverage(
     return float(np.mean(counts >= 5))
 
 
+def upper_half(heights: np.ndarray, min_points: int = 50) -> np.ndarray:
+    """Which cloud points lie above half the cloud's height over the floor (its 99th
+    percentile, so that a few stray points do not set it); every point where fewer than
+    ``min_points`` would, or the cloud does not rise above the floor."""
+    h = np.asarray(heights, dtype=float)
+    top = float(np.quantile(h, 0.99)) if len(h) else 0.0
+    upper = h > 0.5 * top
+    if top <= 0 or upper.sum() < min_points:
+        return np.ones(len(h), bool)
+    return upper
+
+
 def cloud_support(
     mesh_obj,
     surface_obj: np.ndarray,
@@ -97,12 +109,21 @@ def cloud_support(
     ``cloud_fit_fraction``: of the cloud points, those within ``tolerance`` of the posed CAD
     surface (``mesh_obj``, a trimesh in the object frame; the exact distance, not the one to
     the samples, whose spacing grows with the CAD's area and took a right pose on a drum for
-    a poor one); ``cloud_fit_rmse_m``: RMS distance of those fitting points.
+    a poor one); ``cloud_fit_rmse_m``: RMS distance of those fitting points;
+    ``cloud_fit_fraction_upper``: the same share over the cloud points in the upper half of
+    the cloud's height above the floor (:func:`upper_half`), where only the object can be:
+    near its base the segmentation takes in floor and sediment, which no pose explains.
     """
     if len(cloud) == 0:
-        return {"cad_seen_fraction": 0.0, "cloud_fit_fraction": 0.0, "cloud_fit_rmse_m": None}
+        return {
+            "cad_seen_fraction": 0.0,
+            "cloud_fit_fraction": 0.0,
+            "cloud_fit_fraction_upper": 0.0,
+            "cloud_fit_rmse_m": None,
+        }
+    W2F = invert(T_floor2world)
     posed = apply(T_obj2world, surface_obj)
-    above = apply(invert(T_floor2world), posed)[:, 2] > 0
+    above = apply(W2F, posed)[:, 2] > 0
     d_cad, _ = cKDTree(cloud).query(posed[above]) if above.any() else (np.zeros(0), None)
     posed_mesh = trimesh.Trimesh(
         apply(T_obj2world, mesh_obj.vertices), mesh_obj.faces, process=False
@@ -112,6 +133,7 @@ def cloud_support(
     return {
         "cad_seen_fraction": float(np.mean(d_cad < tolerance)) if len(d_cad) else 0.0,
         "cloud_fit_fraction": float(fit.mean()),
+        "cloud_fit_fraction_upper": float(fit[upper_half(apply(W2F, cloud)[:, 2])].mean()),
         "cloud_fit_rmse_m": float(np.sqrt(np.mean(d_cloud[fit] ** 2))) if fit.any() else None,
     }
 
