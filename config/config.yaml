@@ -458,10 +458,12 @@ burial:
       floor_gap: 0.05
       # Fraction of object-cloud points farther than support_tol_m from the posed CAD.
       cloud_unexplained: 0.0083
-      # That fraction beyond 0.35, after ICP (0 without ICP) (m per unit). The distance is to
-      # the CAD's surface: a right pose leaves at most 0.31 of the cloud unexplained on the
-      # fit's sets (hard 0-4, normal 0-9), three of their six objects more than 10 cm off
-      # 0.45-0.65 (ICP settled on part of the cloud or beside it). Prior 10 cm per tenth.
+      # That fraction over the upper half of the cloud's height above the floor, beyond 0.35,
+      # after ICP (0 without ICP) (m per unit): near the base the segmentation takes in floor
+      # and sediment that no pose explains. The distance is to the CAD's surface: a right pose
+      # leaves at most 0.27 of the upper cloud unexplained on the fit's sets (hard 0-4, normal
+      # 0-9), three of their six objects more than 10 cm off 0.36-0.70 (ICP settled on part of
+      # the cloud or beside it). Prior 10 cm per tenth.
       # Fitted when the distance was to 3000 surface samples, with a knee of one half; the
       # samples' spacing (2.7 cm on a drum) had added about 0.3 to a drum's share, less to
       # the smaller models'.
