@@ -122,8 +122,8 @@ EVIDENCE_KEYS = {
     "icp_depth_change_m", "icp_refined", "scale_inlier_fraction", "scale_residual_median_m",
     "scale_rel_std", "scale_depth_sigma_m", "rotation_inlier_fraction", "rotation_spread_rad",
     "camera_height_m", "floor_coverage", "cad_seen_fraction", "cloud_fit_fraction",
-    "cloud_fit_fraction_upper",
-    "cloud_fit_rmse_m", "cloud_size_ratio", "silhouette_fit_median", "frames_registered_fraction",
+    "cloud_fit_fraction_upper", "cloud_fit_rmse_m", "cloud_size_ratio", "silhouette_fit_median",
+    "frames_registered_fraction",
     "plane_rmse_m", "plane_inlier_fraction", "silhouette_iou", "silhouette_iou_monocular",
     "silhouette_frames", "visible_height_m", "horizontal_extent_m", "upright_slenderness",
 }  # fmt: skip

@@ -148,11 +148,11 @@ CONFIDENCE_CONF = {
 """Priors of the calibration (benchmarks/calibrate_confidence.py shrinks its fit towards
 them): meters of error per meter of spread, ICP shift, scale or plane scatter; 5 cm for a
 floor seen on no side or a cloud the CAD does not explain at all, 10 cm of error per tenth of
-the cloud left unexplained by ICP beyond :data:`UNEXPLAINED_KNEE`, as much per tenth of the
-posed CAD unseen beyond 0.7 of it, 10 cm for a scale fitted on none of the hypotheses, 0.1 m
-per unit of size mismatch (a cloud 10 % too big for the CAD is a scale 10 % off; the burial
-stage reads the depth at the object's own size, so what is left is the risk that the
-similarity slid, 1 cm per 10 %); 10 cm per tenth of silhouette IoU below
+the cloud's upper half left unexplained by ICP beyond :data:`UNEXPLAINED_KNEE`, as much per
+tenth of the posed CAD unseen beyond 0.7 of it, 10 cm for a scale fitted on none of the
+hypotheses, 0.1 m per unit of size mismatch (a cloud 10 % too big for the CAD is a scale
+10 % off; the burial stage reads the depth at the object's own size, so what is left is the
+risk that the similarity slid, 1 cm per 10 %); 10 cm per tenth of silhouette IoU below
 :data:`SILHOUETTE_KNEE`, as for the unexplained cloud; the silhouette's whole miss (1 - IoU)
 with no weight (a mask's own error is in it); 10 cm per unit of upright slenderness beyond
 :data:`SLENDER_KNEE` (a size error of a few per cent on a 0.2 m width, taken over a visible
