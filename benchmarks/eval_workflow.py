@@ -177,10 +177,17 @@ def scale_error(res: Path, dive_obj: Path) -> float | None:
     return float(sc["s"] / align_cameras(T_est, T_true)[0] - 1.0)
 
 
-def trust_figures(burial: dict, prefix: str = "") -> dict:
+def trust_figures(burial: dict, metrics: dict, prefix: str = "") -> dict:
+    """The predicted error, the flag, and whether the depth interval holds the true depth."""
+    interval = burial.get("burial_depth_interval_m")
+    true_depth = (metrics.get("burial") or {}).get("depth_gt_m")
+    covers = None
+    if interval is not None and true_depth is not None:
+        covers = bool(interval[0] <= true_depth <= interval[1])
     return {
         f"{prefix}predicted_err_m": burial.get("predicted_error_m"),
         f"{prefix}low_confidence": burial.get("low_confidence"),
+        f"{prefix}interval_covers": covers,
     }
 
 
@@ -224,12 +231,13 @@ def score_object(args, dive: Path, spec, registry, conf) -> dict:
     if (res / "metrics.json").exists():
         metrics = read_json(res / "metrics.json")
         row.update(burial_figures(metrics))
-        row.update(trust_figures(burial))
+        row.update(trust_figures(burial, metrics))
         row["mono_ar_mssd"] = metrics["monocular"]["top1"]["ar_mssd"]
         if row["status"] == "ok":
             cad = cad_for({"cad_model": spec.model, "cad_path": ""})
-            row.update(burial_figures(without_icp(res, dive_obj, cad, conf), "noicp_"))
-            row.update(trust_figures(read_json(res / "no_icp" / "burial.json"), "noicp_"))
+            no_icp = without_icp(res, dive_obj, cad, conf)
+            row.update(burial_figures(no_icp, "noicp_"))
+            row.update(trust_figures(read_json(res / "no_icp" / "burial.json"), no_icp, "noicp_"))
             if row.get("scale_err") is not None:
                 true_scale = with_true_scale(res, dive_obj, cad, conf, row["scale_err"])
                 row.update(burial_figures(true_scale, "true_scale_"))
@@ -246,12 +254,16 @@ def mean(rows: list[dict], key: str, fail_value: float | None = None) -> str:
 
 def trust_report(rows: list[dict], prefix: str = "") -> dict:
     """Flags against errors: recall of errors > 10 cm, flagged objects with errors < 5 cm,
-    the unflagged objects' mean and largest error (objects that failed count as flagged)."""
+    the unflagged objects' mean and largest error (objects that failed count as flagged),
+    and the share of depth intervals that hold the true depth (nominal: burial.interval_z)."""
     err = [(r.get(f"{prefix}depth_err_m"), r.get(f"{prefix}low_confidence")) for r in rows]
     err = [(e, bool(f)) for e, f in err if e is not None]
     big = [f for e, f in err if e > 0.10]
     flagged = [e for e, f in err if f]
     kept = [e for e, f in err if not f]
+    covers = [
+        r[f"{prefix}interval_covers"] for r in rows if r.get(f"{prefix}interval_covers") is not None
+    ]
     return {
         f"{prefix}n_flagged": f"{len(flagged)}/{len(err)}",
         f"{prefix}recall_err_above_10cm": f"{sum(big)}/{len(big)}",
@@ -260,6 +272,7 @@ def trust_report(rows: list[dict], prefix: str = "") -> dict:
         if kept
         else "-",
         f"{prefix}max_depth_err_unflagged_m": f"{max(kept):.4f}" if kept else "-",
+        f"{prefix}interval_coverage": f"{sum(covers)}/{len(covers)}",
     }
 
 

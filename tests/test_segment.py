@@ -231,8 +231,10 @@ def test_provided_masks_are_cropped_checked_and_missing_listed(tmp_path):
     assert bad["missing"] == ["000001", "000002", "000003"] and bad["n_masks"] == 0
 
 
-def tiny_scene(tmp_path: Path, similarity: np.ndarray, n_frames: int = 8):
-    """A half-buried cylinder and a rock on a plane, seen by an arc of cameras.
+def tiny_scene(tmp_path: Path, similarity: np.ndarray, n_frames: int = 8, lid_only: bool = False):
+    """A half-buried cylinder and a rock on a plane, seen by an arc of cameras; with
+    ``lid_only`` the cylinder stands upright (0.1 of its 0.9 buried) and the cloud has
+    points on its top alone, as where stereo cannot match its dark sides.
 
     Returns the segment inputs (cloud and cameras moved by ``similarity``) and the true
     visible masks of the cylinder by stem.
@@ -243,7 +245,8 @@ def tiny_scene(tmp_path: Path, similarity: np.ndarray, n_frames: int = 8):
     rng = np.random.default_rng(1)
     floor = trimesh.creation.box([8.0, 8.0, 0.02], make_T(np.eye(3), [0, 0, -0.01]))
     R_side = Rotation.from_euler("y", 90, degrees=True).as_matrix()
-    drum = trimesh.creation.cylinder(0.3, 0.9, sections=48, transform=make_T(R_side, [0, 0, 0.2]))
+    drum_pose = make_T(np.eye(3), [0, 0, 0.35]) if lid_only else make_T(R_side, [0, 0, 0.2])
+    drum = trimesh.creation.cylinder(0.3, 0.9, sections=48, transform=drum_pose)
     rock = trimesh.creation.box([0.3, 0.3, 0.3], make_T(np.eye(3), [1.9, 0.8, 0.05]))
     w, h = 96, 72
     K = np.array([[80.0, 0, w / 2], [0, 80.0, h / 2], [0, 0, 1]])
@@ -265,7 +268,8 @@ def tiny_scene(tmp_path: Path, similarity: np.ndarray, n_frames: int = 8):
     pts = [np.column_stack([disk, rng.normal(0, 0.003, len(disk))])]
     for mesh, n in ((drum, 4000), (rock, 800)):
         surface = trimesh.sample.sample_surface(mesh, n, seed=2)[0]
-        pts.append(surface[surface[:, 2] > 0.0])
+        low = 0.79 if lid_only and mesh is drum else 0.0
+        pts.append(surface[surface[:, 2] > low])
     cloud = np.concatenate(pts) @ similarity[:3, :3].T + similarity[:3, 3]
     import open3d as o3d
 
@@ -306,6 +310,24 @@ def test_geometric_finds_the_object_at_any_scale_and_orientation(tmp_path, scale
     scores = [dice(read_mask(tmp_path / "m" / f"{s}.png"), truth[s]) for s in truth]
     assert min(scores) > 0.8 and np.mean(scores) > 0.88
     assert report["info"]["scene_distance"] == pytest.approx(2.5 * scale, rel=0.15)
+    assert report["info"]["extended_to_floor"] is False
+
+
+def test_geometric_masks_an_upright_drum_seen_by_its_lid_alone_down_to_the_floor(tmp_path):
+    """Stereo found only the lid of a drum standing 0.8 m proud: its points float 0.79 m
+    above the floor, and their hull alone masks the lid. Joined by their feet on the floor,
+    the masks cover the drum's side as well."""
+    S = make_T(Rotation.from_rotvec([0.4, -2.0, 1.1]).as_matrix() * 3.0, [3.0, -7.0, 1.0])
+    inputs, truth = tiny_scene(tmp_path, S, lid_only=True)
+    scores = {}
+    for fraction in (0.0, 0.5):
+        conf = {"backend": "geometric", "geometric": {"float_fraction": fraction}}
+        masks, report = tmp_path / f"m{fraction}", tmp_path / f"m{fraction}.json"
+        info = read_json(segment_frames(conf, inputs, masks, report))["info"]
+        assert info["extended_to_floor"] is (fraction > 0)
+        scores[fraction] = [dice(read_mask(masks / f"{s}.png"), truth[s]) for s in truth]
+    assert max(scores[0.0]) < 0.5
+    assert min(scores[0.5]) > 0.95
 
 
 def test_qa_picture_draws_masks_and_missing_frames(tmp_path):

@@ -134,6 +134,20 @@ def robust_std(values: np.ndarray) -> float:
     return float(1.4826 * np.median(np.abs(values - np.median(values))))
 
 
+def extend_to_floor(
+    obj: np.ndarray, n: np.ndarray, d: float, fraction: float, min_gap: float
+) -> tuple[np.ndarray, bool]:
+    """``obj`` with every point's foot on the floor ``n.p + d = 0`` added where the part
+    floats (its 1st-percentile height above the floor exceeds ``fraction`` of its
+    99th-percentile height and ``min_gap``), and whether it did; ``obj`` unchanged
+    otherwise (``fraction`` <= 0 never extends)."""
+    height = obj @ n + d
+    low, top = np.percentile(height, [1, 99])
+    if fraction <= 0 or low <= fraction * top or low <= min_gap:
+        return obj, False
+    return np.vstack([obj, obj - np.outer(height, n)]), True
+
+
 class Geometric(Segmenter):
     """Masks from the dense cloud: the part standing above the fitted floor, projected.
 
@@ -144,6 +158,12 @@ class Geometric(Segmenter):
     centre. Its points with fewer than ``min_density`` times the median number of
     neighbours (within ``density_radius``) are dropped: MVS sprays sparse points off the
     object's edges, and a hull would keep every one.
+
+    A part whose lowest points (1st percentile) stand higher than ``float_fraction`` of its
+    height, and more than three proud heights up, floats: no seafloor object does, so
+    stereo found only its top (an upright drum's lit lid above dark, textureless sides).
+    Each of its points is then joined by its foot on the floor, and the hull covers the
+    column down to the floor that the object fills (:func:`extend_to_floor`).
     """
 
     name = "geometric"
@@ -157,6 +177,7 @@ class Geometric(Segmenter):
         "density_radius": 0.01,
         "min_density": 0.25,
         "min_points": 30,
+        "float_fraction": 0.5,
         "view_window": 0.1,
         "ransac_iterations": 300,
         "max_points": 300000,
@@ -194,6 +215,8 @@ class Geometric(Segmenter):
         if counts[best] < c["min_points"]:
             raise ValueError("nothing standing above the floor near the centre of the view")
         obj = self.dense_part(points[proud][labels == best], scale)
+        proud_height = max(c["min_height"] * scale, c["noise_factor"] * noise)
+        obj, extended = extend_to_floor(obj, n, d, c["float_fraction"], 3.0 * proud_height)
         self.info = {
             "scene_distance": scale,
             "view_centre": centre,
@@ -202,6 +225,7 @@ class Geometric(Segmenter):
             "floor_noise": noise / scale,
             "object_points": len(obj),
             "object_height": float((obj @ n + d).max() / scale),
+            "extended_to_floor": extended,
         }
         return obj
 
