@@ -413,3 +413,54 @@ def test_icp_motion_along_the_axis_kept_where_an_end_is_seen(offset):
     r = refine_poses(T0[None], samples, normals, cloud, BARREL_AXIS, ICP_CONF)
     assert np.linalg.norm(r.poses[0][:3, 3] - T_true[:3, 3]) < 0.005
     assert r.axial_undone[0] == 0.0
+
+
+def test_a_cheaper_mode_of_a_few_icp_results_outvotes_the_flipped_majority():
+    """A depth charge standing nose down, 0.15 m of it buried, seen from one side and above,
+    with the floor around its base in the cloud: 15 of 18 starts hold it the wrong end up,
+    and ICP, being local, leaves them so. Counted alike they win the average; the 3 right
+    results fit the cloud clearly better, and better_mode hands the average to them, but not
+    at a margin their fit does not clear, and not to one result alone."""
+    from poseidon.aggregate.refine_pose import better_mode
+    from poseidon.inputs.cad import cad_for
+
+    cad = cad_for({"cad_model": "depth_charge"})
+    mesh = cad.load_mesh()
+    samples, faces = trimesh.sample.sample_surface(mesh, 4000, seed=0)
+    normals = mesh.face_normals[faces]
+    rng = np.random.default_rng(3)
+    R_true = Rotation.from_euler("xy", [180, 8], degrees=True).as_matrix()
+    T_true = make_T(R_true, [0.0, 0.0, 0.351 - 0.15])
+    view = np.array([0.6, -0.2, 0.8]) / np.linalg.norm([0.6, -0.2, 0.8])
+    cloud = seen_cloud(mesh, T_true, lambda P, N, _: (P[:, 2] > 0) & (N @ view > 0.05), rng)
+    cloud = cloud[rng.choice(len(cloud), 3800, replace=False)]
+    # the floor the segmentation takes in around the base, which no pose explains: it
+    # lifts every cost alike, as on the synthetic dives
+    ring = rng.uniform(0.3, 0.6, 1200), rng.uniform(0, 2 * np.pi, 1200)
+    skirt = np.column_stack([ring[0] * np.cos(ring[1]), ring[0] * np.sin(ring[1])])
+    cloud = np.vstack([cloud, np.column_stack([skirt, rng.uniform(0, 0.05, 1200)])])
+    flip = Rotation.from_euler("x", 180, degrees=True).as_matrix()
+    starts = []
+    for k in range(18):
+        noise = Rotation.from_rotvec(rng.normal(scale=0.04, size=3)).as_matrix()
+        R = R_true @ noise if k < 3 else R_true @ flip @ noise
+        starts.append(make_T(R, T_true[:3, 3] + rng.normal(scale=0.02, size=3)))
+    axes = cad.symmetries["symmetries_continuous"]
+    r = refine_poses(np.array(starts), samples, normals, cloud, axes, ICP_CONF)
+    assert r.kept.sum() >= 10
+
+    def end_error(R):
+        return float(np.arccos(np.clip(R[:, 2] @ R_true[:, 2], -1.0, 1.0)))
+
+    T_voted, _, _ = average_poses(r.poses[r.kept], cad.symmetries, 0.2)
+    assert end_error(T_voted[:3, :3]) > 2.8  # upside down
+    right = np.array([end_error(T[:3, :3]) < 0.3 for T in r.poses])
+    assert right.sum() == 3 and r.costs[right].min() < 0.8 * r.costs[r.kept & ~right].min()
+    args = (r.poses, r.costs, r.kept, T_voted[:3, :3], cad.symmetries, 0.2)
+    mode = better_mode(*args, margin=0.15)
+    np.testing.assert_array_equal(mode, r.kept & right)
+    T_mode, _, _ = average_poses(r.poses[mode], cad.symmetries, 0.2)
+    assert end_error(T_mode[:3, :3]) < 0.15
+    assert np.linalg.norm(T_mode[:3, 3] - T_true[:3, 3]) < 0.03
+    assert better_mode(*args, margin=0.6) is None
+    assert better_mode(*args, margin=0.15, min_results=4) is None

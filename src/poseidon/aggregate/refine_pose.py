@@ -17,7 +17,7 @@ import trimesh
 from poseidon.aggregate.evidence import cloud_similarity
 from poseidon.aggregate.icp import refine_poses
 from poseidon.aggregate.measures import sized_in
-from poseidon.aggregate.rotation_avg import align_poses, average_poses
+from poseidon.aggregate.rotation_avg import align_poses, align_to, angles_to, average_poses
 from poseidon.core.config import merge_conf
 from poseidon.core.io import read_json, upstream_status, write_json
 from poseidon.core.ply import read_points
@@ -39,6 +39,8 @@ default_conf = {
     "icp_group_deg": 5.0,
     "icp_probe_points": 1000,
     "icp_probe_rounds": 5,
+    "icp_mode_margin": 0.15,
+    "icp_mode_min": 2,
     "rotation_threshold_rad": 0.2,
     "rank_votes": True,
     "coat_m": 0.015,
@@ -69,6 +71,41 @@ def rank_votes(inliers: list) -> np.ndarray:
     end, and more of them than the frames' best ones can outvote those: on one synthetic
     dive 29 of 30 best hypotheses had the right end up and were outvoted 84 to 65."""
     return np.array([1.0 / (1.0 + j) for _, j in inliers])
+
+
+def better_mode(
+    poses: np.ndarray,
+    costs: np.ndarray,
+    kept: np.ndarray,
+    R_mean: np.ndarray,
+    symmetries: dict,
+    threshold: float,
+    margin: float,
+    min_results: int = 2,
+) -> np.ndarray | None:
+    """The kept ICP results of another rotation mode, where that mode fits the cloud clearly
+    better than the averaged one; None where the average stands.
+
+    The average follows the votes, and the votes follow the monocular hypotheses, most of
+    which can hold the wrong end up where the two ends look alike (a depth charge seen
+    from above: 121 of 124 hypotheses of one synthetic one were flipped, and ICP, being
+    local, kept them flipped; the three right ones fitted the cloud with a cost 19 % lower).
+    The mode of the kept result with the lowest :func:`~poseidon.aggregate.icp.fit_cost`
+    outside ``threshold`` (rad, after symmetry) of ``R_mean`` replaces the average's where
+    that cost is below ``1 - margin`` times the best cost inside it, and at least
+    ``min_results`` kept results share that mode (one ICP result alone is one start's
+    accident). Returns the mask of the kept results within ``threshold`` of that result."""
+    rotations = poses[:, :3, :3]
+    inside = kept & (angles_to(R_mean, align_to(rotations, R_mean, symmetries)) < threshold)
+    outside = kept & ~inside
+    if not inside.any() or not outside.any():
+        return None
+    j = np.flatnonzero(outside)[np.argmin(costs[outside])]
+    if costs[j] >= (1.0 - margin) * costs[inside].min():
+        return None
+    R_j = rotations[j]
+    mode = kept & (angles_to(R_j, align_to(rotations, R_j, symmetries)) < threshold)
+    return mode if mode.sum() >= min_results else None
 
 
 def size_correction(similarity, refined: bool, conf: dict) -> dict:
@@ -180,9 +217,20 @@ def run(
         T_obj2world, candidates = T_mono, mono
         if refined is not None:
             used = refined.kept
-            T_obj2world, fit, _ = average_poses(
-                refined.poses[used], cad.symmetries, thr, None if votes is None else votes[used]
-            )
+
+            def average(used):
+                w = None if votes is None else votes[used]
+                return average_poses(refined.poses[used], cad.symmetries, thr, w)
+
+            T_obj2world, fit, _ = average(used)
+            mode = better_mode(
+                refined.poses, refined.costs, used, T_obj2world[:3, :3], cad.symmetries, thr,
+                conf["icp_mode_margin"], conf["icp_mode_min"],
+            )  # fmt: skip
+            result["icp_mode_switched"] = mode is not None
+            if mode is not None:
+                used = mode
+                T_obj2world, fit, _ = average(used)
             candidates = refined.poses
             result.update(
                 {

@@ -202,6 +202,8 @@ properties:
       icp_group_deg: {type: number, minimum: 0}
       icp_probe_points: {type: integer, minimum: 0}
       icp_probe_rounds: {type: integer, minimum: 0}
+      icp_mode_margin: {type: number, minimum: 0, maximum: 1}
+      icp_mode_min: {type: integer, minimum: 1}
       rotation_threshold_rad: {type: number, exclusiveMinimum: 0}
       rank_votes: {type: boolean}
       coat_m: {type: number, minimum: 0, maximum: 0.2}
