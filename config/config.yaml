@@ -399,8 +399,10 @@ refine_pose:
   # (at least icp_mode_min of them) fit the cloud with a best cost below 1 - icp_mode_margin
   # times the averaged mode's best, that mode is averaged instead (a depth charge seen from
   # above: 121 of 124 hypotheses flipped end for end, the 3 right ones 19 % cheaper). On the
-  # evaluation sets' stored ICP results it turns four depth charges the right way up (hard
-  # seeds 2, 5, normal seed 20, and one wrong both ways); the closest it leaves, a right
+  # seven evaluation sets (fcab237) it switched six depth charges: normal s20 1.5 -> 3.0 cm,
+  # right way up and no longer flagged; hard s2 14.0 -> 1.3, s5 6.1 -> 5.2, s7 17.6 -> 9.8,
+  # s8 48 -> 48 cm; and hard s2's other one 12.5 -> 38.9 cm, into a mode whose silhouette
+  # the masks reject (IoU 0.41; flagged before and after). The closest it leaves, a right
   # smoke float and two right mousetraps, have other modes 4-7 % cheaper. 1: never switch.
   icp_mode_margin: 0.15
   icp_mode_min: 2
