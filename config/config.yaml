@@ -402,8 +402,9 @@ refine_pose:
   # seven evaluation sets (fcab237) it switched six depth charges: normal s20 1.5 -> 3.0 cm,
   # right way up and no longer flagged; hard s2 14.0 -> 1.3, s5 6.1 -> 5.2, s7 17.6 -> 9.8,
   # s8 48 -> 48 cm; and hard s2's other one 12.5 -> 38.9 cm, into a mode whose silhouette
-  # the masks reject (IoU 0.41; flagged before and after). The closest it leaves, a right
-  # smoke float and two right mousetraps, have other modes 4-7 % cheaper. 1: never switch.
+  # the masks reject (IoU 0.41; flagged before and after). The flipped depth charges' other
+  # modes cost 0.73-0.85 of the voted one's best; right objects have other modes up to 13 %
+  # cheaper (hard s19 mousetrap_02; a smoke float and two mousetraps 4-7 %). 1: never switch.
   icp_mode_margin: 0.15
   icp_mode_min: 2
   # RANSAC inlier threshold of the rotation averaging (rad).
