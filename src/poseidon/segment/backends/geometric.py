@@ -206,7 +206,8 @@ class Geometric(Segmenter):
         radial = np.linalg.norm(offset - np.outer(offset @ n, n), axis=1) / scale
         ring = (radial > c["search_radius"]) & (radial < c["floor_radius"])
         noise = robust_std(height[ring])
-        proud = height > max(c["min_height"] * scale, c["noise_factor"] * noise)
+        proud_height = max(c["min_height"] * scale, c["noise_factor"] * noise)
+        proud = height > proud_height
         if proud.sum() < c["min_points"]:
             raise ValueError("nothing in the dense cloud stands above the fitted floor")
         labels = components(points[proud], c["link"] * scale)
@@ -215,7 +216,7 @@ class Geometric(Segmenter):
         if counts[best] < c["min_points"]:
             raise ValueError("nothing standing above the floor near the centre of the view")
         obj = self.dense_part(points[proud][labels == best], scale)
-        proud_height = max(c["min_height"] * scale, c["noise_factor"] * noise)
+        n_part = len(obj)
         obj, extended = extend_to_floor(obj, n, d, c["float_fraction"], 3.0 * proud_height)
         self.info = {
             "scene_distance": scale,
@@ -223,7 +224,7 @@ class Geometric(Segmenter):
             "floor_normal": n,
             "floor_offset": d,
             "floor_noise": noise / scale,
-            "object_points": len(obj),
+            "object_points": n_part,
             "object_height": float((obj @ n + d).max() / scale),
             "extended_to_floor": extended,
         }
