@@ -109,6 +109,8 @@ def rerun_aggregation(
         scaled=scaled,
         pose=out / "pose.json",
         cad=cad,
+        masks=res / "masks.json",
+        masks_dir=res / "masks",
         conf={**conf["refine_pose"], "icp": icp},
     )
     burial.run(

@@ -407,6 +407,12 @@ refine_pose:
   # cheaper (hard s19 mousetrap_02; a smoke float and two mousetraps 4-7 %). 1: never switch.
   icp_mode_margin: 0.15
   icp_mode_min: 2
+  # The masks can veto that switch: where the switched average's silhouette IoU (the CAD above
+  # the floor plane, against the masks) is below this fraction of the voted average's, the
+  # vote stands. Measured at fcab237: hard s2's wrong switch fell to 0.70 of its IoU
+  # (0.578 -> 0.406); the other six switches kept 0.91-1.12 (the sample dive's 0.92).
+  # 0: the masks never veto.
+  icp_mode_iou_ratio: 0.8
   # RANSAC inlier threshold of the rotation averaging (rad).
   rotation_threshold_rad: 0.2
   # Weigh each hypothesis' vote in the rotation averaging by its rank in its frame,

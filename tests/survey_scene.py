@@ -70,6 +70,8 @@ def aggregate(p: dict, segmentation: Path | None = None) -> dict:
         scaled=p["scaled"],
         pose=p["pose"],
         cad=p["cad"],
+        masks=p["masks"],
+        masks_dir=Path(p["masks"]).parent / "masks",
         conf=REFINE,
     )
     return burial.run(

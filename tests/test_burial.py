@@ -7,16 +7,11 @@ import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from poseidon.aggregate.burial import (
-    burial_measures,
-    fit_plane,
-    floor_frame,
-    object_in_floor,
-    orient_towards,
-)
+from poseidon.aggregate.burial import burial_measures, object_in_floor
 from poseidon.aggregate.evidence import cloud_similarity
 from poseidon.aggregate.measures import axis_tilt, buried_volume_fraction, sized_in
 from poseidon.aggregate.refine_pose import size_correction
+from poseidon.geometry.plane import fit_plane, floor_frame, orient_towards
 from poseidon.geometry.transforms import apply, invert, make_T
 from poseidon.inputs.cad import coated
 

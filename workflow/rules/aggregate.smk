@@ -32,6 +32,8 @@ rule refine_pose:
         hypotheses=f"{RESULTS}/{{dive}}/{{object}}/hypotheses.json",
         scale=f"{RESULTS}/{{dive}}/{{object}}/scale.json",
         scaled=f"{RESULTS}/{{dive}}/{{object}}/scaled",
+        masks=f"{RESULTS}/{{dive}}/{{object}}/masks.json",
+        masks_dir=f"{RESULTS}/{{dive}}/{{object}}/masks",
         mesh=get_cad_mesh,
     output:
         pose=f"{RESULTS}/{{dive}}/{{object}}/pose.json",

@@ -1,9 +1,9 @@
 """The burial stage (paper 3.10): seafloor plane, burial depth and how far to trust it.
 
-The floor is a plane fitted by RANSAC to the floor cloud around the object, refined by least
-squares on its inliers, with the normal turned towards the cameras (out of the sediment). The
-floor frame has its origin on the plane below the object and +z along that normal; the burial
-depth is how far the lowest point of the posed CAD model lies below z = 0.
+The floor is a plane fitted to the floor cloud around the object
+(:func:`poseidon.aggregate.floor.fit_floor`). The floor frame has its origin on the plane below
+the object and +z along that normal; the burial depth is how far the lowest point of the posed
+CAD model lies below z = 0.
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ import trimesh
 
 from poseidon.aggregate.confidence import CONFIDENCE_CONF, score
 from poseidon.aggregate.evidence import burial_evidence, upright_slenderness
+from poseidon.aggregate.floor import FLOOR_CONF, fit_floor
 from poseidon.aggregate.measures import (
     burial_depth,
     burial_measures,
@@ -27,22 +28,18 @@ from poseidon.aggregate.silhouette import silhouette_fit
 from poseidon.core.config import merge_conf
 from poseidon.core.io import read_json, upstream_status, write_json
 from poseidon.core.ply import read_points
-from poseidon.geometry.plane import fit_plane, floor_frame, orient_towards
+from poseidon.geometry.plane import floor_frame
 from poseidon.geometry.transforms import invert
 from poseidon.inputs.cad import CadModel, cad_for
 from poseidon.reconstruct.segment_cloud import load_masks
 
 default_conf = {
-    "plane_threshold_m": 0.05,
-    "plane_iterations": 2000,
-    "floor_radius_m": 2.5,
-    "min_floor_points": 50,
+    **FLOOR_CONF,
     "min_frames": 3,
     "support_tol_m": 0.02,
     "bootstrap": 200,
     "interval_z": 1.645,
     "confidence": CONFIDENCE_CONF,
-    "seed": 0,
 }
 
 
@@ -92,19 +89,13 @@ def run(
     if status == "ok":
         T_obj2world = np.asarray(pose["T_obj2world"], dtype=float)
         centre = T_obj2world[:3, 3]
-        floor = read_points(f"{scaled_dir}/cloud_floor.ply")
-        near = floor[np.linalg.norm(floor - centre, axis=1) < conf["floor_radius_m"]]
-        if len(near) < conf["min_floor_points"]:
-            status = f"burial: no floor ({len(near)} floor points within "
-            status += f"{conf['floor_radius_m']} m of the object)"
+        floor = fit_floor(
+            read_points(f"{scaled_dir}/cloud_floor.ply"), centre, scaled["frames"], conf
+        )
+        if isinstance(floor, str):
+            status = f"burial: {floor}"
         else:
-            plane = fit_plane(
-                near, conf["plane_threshold_m"], conf["plane_iterations"], conf["seed"]
-            )
-            centres = np.array(
-                [np.asarray(c["T_cam2world"])[:3, 3] for c in scaled["frames"].values()]
-            )
-            plane = orient_towards(plane, centres)
+            plane, near, centres = floor.plane, floor.near, floor.centres
     if plane is not None:
         T_floor2world = floor_frame(plane, centre)
         T_rigid = object_in_floor(T_obj2world, T_floor2world)

@@ -15,14 +15,18 @@ import numpy as np
 import trimesh
 
 from poseidon.aggregate.evidence import cloud_similarity
+from poseidon.aggregate.floor import FLOOR_CONF, fit_floor
 from poseidon.aggregate.icp import refine_poses
 from poseidon.aggregate.measures import sized_in
 from poseidon.aggregate.rotation_avg import align_poses, align_to, angles_to, average_poses
+from poseidon.aggregate.silhouette import silhouette_fit
 from poseidon.core.config import merge_conf
 from poseidon.core.io import read_json, upstream_status, write_json
 from poseidon.core.ply import read_points
+from poseidon.geometry.plane import floor_frame
 from poseidon.geometry.transforms import invert, make_T
 from poseidon.inputs.cad import CadModel, cad_for
+from poseidon.reconstruct.segment_cloud import load_masks
 
 default_conf = {
     "icp": True,
@@ -41,6 +45,7 @@ default_conf = {
     "icp_probe_rounds": 5,
     "icp_mode_margin": 0.15,
     "icp_mode_min": 2,
+    "icp_mode_iou_ratio": 0.8,
     "rotation_threshold_rad": 0.2,
     "rank_votes": True,
     "coat_m": 0.015,
@@ -106,6 +111,46 @@ def better_mode(
     R_j = rotations[j]
     mode = kept & (angles_to(R_j, align_to(rotations, R_j, symmetries)) < threshold)
     return mode if mode.sum() >= min_results else None
+
+
+def mode_silhouettes(
+    T_voted: np.ndarray,
+    T_switched: np.ndarray,
+    cad: CadModel,
+    scaled_dir: Path,
+    frames: dict,
+    masks: Path,
+    masks_dir: Path,
+    floor_conf: dict = FLOOR_CONF,
+) -> dict:
+    """The median silhouette IoU against the masks of the voted and the switched average
+    (:func:`poseidon.aggregate.silhouette.silhouette_fit`, the CAD above the floor plane),
+    ``{"voted", "switched", "silhouette_frames"}``; the IoUs are None, with a ``reason``,
+    where there is no floor to cut the CAD at. ``frames``: the scaled cameras.
+
+    The plane is fitted as burial fits it, with the default settings (``floor_conf``) rather
+    than burial's: a check of two IoUs against one plane hardly moves with the plane's
+    threshold, and burial's settings would otherwise rerun ICP whenever they change."""
+    centre = np.asarray(T_voted, dtype=float)[:3, 3]
+    floor = fit_floor(read_points(Path(scaled_dir) / "cloud_floor.ply"), centre, frames, floor_conf)
+    if isinstance(floor, str):
+        return {"voted": None, "switched": None, "silhouette_frames": 0, "reason": floor}
+    bare, _ = trimesh.sample.sample_surface(cad.load_mesh(), 3000, seed=floor_conf["seed"])
+    shown = load_masks(masks, masks_dir, frames)
+    poses = {"voted": T_voted, "switched": T_switched}
+    return silhouette_fit(bare, poses, floor_frame(floor.plane, centre), frames, shown)
+
+
+def mode_vetoed(silhouettes: dict | None, ratio: float) -> bool:
+    """Whether the masks reject a switch of rotation mode: the switched average's silhouette
+    IoU below ``ratio`` times the voted one's. The switch is made on the cloud alone, and the
+    cloud of a half-seen object can be fitted by a pose whose outline is wrong (a depth charge
+    of a synthetic dive switched from 12.5 to 38.9 cm off, its IoU falling from 0.58 to 0.41,
+    while the six other switches kept 0.91-1.12 of theirs). Without masks or a floor the
+    cloud decides."""
+    if not silhouettes or silhouettes.get("voted") is None or silhouettes.get("switched") is None:
+        return False
+    return silhouettes["switched"] < ratio * silhouettes["voted"]
 
 
 def size_correction(similarity, refined: bool, conf: dict) -> dict:
@@ -177,12 +222,15 @@ def run(
     scaled: Path,
     pose: Path,
     cad: dict | CadModel,
+    masks: Path | None = None,
+    masks_dir: Path | None = None,
     conf: dict | None = None,
 ) -> dict:
     """The refine_pose stage: ICP of every scale inlier (``hypotheses``, ``scale``: scale.json,
     ``scaled``: the scaled cameras and clouds), then symmetry-aware averaging, to ``pose``
     (pose.json); returns its content. ``cad`` is the object's CAD model or its reference
-    (:func:`poseidon.inputs.cad.cad_for`).
+    (:func:`poseidon.inputs.cad.cad_for`); ``masks`` (masks.json next to ``masks_dir``) let
+    the masks veto a switch of rotation mode (:func:`mode_vetoed`).
 
     The ICP results that explain the cloud best are averaged
     (:func:`poseidon.aggregate.icp.refine_poses`); the average of the monocular poses alone is
@@ -227,10 +275,19 @@ def run(
                 refined.poses, refined.costs, used, T_obj2world[:3, :3], cad.symmetries, thr,
                 conf["icp_mode_margin"], conf["icp_mode_min"],
             )  # fmt: skip
-            result["icp_mode_switched"] = mode is not None
+            result["icp_mode_vetoed"] = False
             if mode is not None:
-                used = mode
-                T_obj2world, fit, _ = average(used)
+                T_switched, fit_switched, _ = average(mode)
+                if masks is not None and masks_dir is not None and conf["icp_mode_iou_ratio"] > 0:
+                    silhouettes = mode_silhouettes(
+                        T_obj2world, T_switched, cad, scaled_dir, cams["frames"], masks,
+                        masks_dir,
+                    )  # fmt: skip
+                    result["icp_mode_silhouette_iou"] = silhouettes
+                    result["icp_mode_vetoed"] = mode_vetoed(silhouettes, conf["icp_mode_iou_ratio"])
+                if not result["icp_mode_vetoed"]:
+                    used, T_obj2world, fit = mode, T_switched, fit_switched
+            result["icp_mode_switched"] = mode is not None and not result["icp_mode_vetoed"]
             candidates = refined.poses
             result.update(
                 {

@@ -72,7 +72,7 @@ def run(
     the frames, the spread of the burial measures to ``uncertainty`` (uncertainty.json);
     returns its content. ``stages`` holds the ``scale``, ``refine_pose`` and ``burial``
     settings (those of the main run, so the spread is that of the frames alone); ``masks``
-    (masks.json next to ``masks_dir``) go to burial as in the main run.
+    (masks.json next to ``masks_dir``) go to refine_pose and burial as in the main run.
     """
     conf = merge_conf(default_conf, conf, "uncertainty")
     cad = cad_for(cad)
@@ -112,6 +112,8 @@ def run(
                 scaled=d / "scaled",
                 pose=d / "pose.json",
                 cad=cad,
+                masks=masks,
+                masks_dir=masks_dir,
                 conf=stage_confs.get("refine_pose"),
             )
             b = burial.run(

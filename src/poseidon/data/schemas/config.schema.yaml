@@ -204,6 +204,7 @@ properties:
       icp_probe_rounds: {type: integer, minimum: 0}
       icp_mode_margin: {type: number, minimum: 0, maximum: 1}
       icp_mode_min: {type: integer, minimum: 1}
+      icp_mode_iou_ratio: {type: number, minimum: 0}
       rotation_threshold_rad: {type: number, exclusiveMinimum: 0}
       rank_votes: {type: boolean}
       coat_m: {type: number, minimum: 0, maximum: 0.2}
