@@ -10,7 +10,15 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from conftest import REPO
-from poseidon.aggregate.confidence import UNEXPLAINED_KNEE, predicted_error, score, terms
+from poseidon.aggregate.confidence import (
+    TERMS,
+    UNEXPLAINED_KNEE,
+    WHY,
+    predicted_error,
+    reasons,
+    score,
+    terms,
+)
 from poseidon.aggregate.evidence import (
     cloud_similarity,
     cloud_support,
@@ -93,6 +101,30 @@ def test_flag_and_confidence_around_the_threshold():
     clean = {**EVIDENCE, "icp_depth_change_m": 0.0, "scale_inlier_fraction": 1.0}
     below = score(clean, conf)
     assert not below["low_confidence"] and below["confidence"] > 0.8
+
+
+def test_the_reasons_name_what_makes_up_the_predicted_error_largest_first():
+    """burial.json's ``confidence_reasons``: a mousetrap ICP moved 38 cm, with an outline
+    that fits the masks poorly, says so first, in words and with the share each adds."""
+    conf = {"weights": {**WEIGHTS, "silhouette_poor": 1.0, "icp_depth_change": 0.37}}
+    conf["threshold_m"] = 0.092
+    moved = {**EVIDENCE, "icp_depth_change_m": 0.378, "silhouette_iou": 0.52}
+    moved.update(silhouette_iou_monocular=0.32, plane_rmse_m=0.004)
+    out = score(moved, conf)
+    why = out["confidence_reasons"]
+    # 0.37 * 0.378 = 0.140 (the IoU is under the knee: the move counts in full), then
+    # 0.1 * (1 - 0.3) = 0.070 for the scale outliers, 1.0 * (0.65 - 0.52) = 0.130
+    assert [r["term"] for r in why[:3]] == ["icp_depth_change", "silhouette_poor", "scale_outliers"]
+    assert why[0]["error_m"] == pytest.approx(0.13986)
+    assert why[1]["error_m"] == pytest.approx(0.13)
+    assert "38 cm" in why[0]["why"] and "IoU 0.52" in why[1]["why"] and "70 %" in why[2]["why"]
+    # every term that adds 5 mm or more is named, down to the 1 cm ones (depth spread, scale,
+    # floor gap): all but the plane's 4 mm, and together the rest of the predicted error
+    assert len(why) == 7 and "plane_rmse" not in [r["term"] for r in why]
+    assert sum(r["error_m"] for r in why) == pytest.approx(out["predicted_error_m"] - 0.004)
+    missing = reasons({**moved, "scale_depth_sigma_m": None}, conf)
+    assert any(r["term"] == "scale_depth_sigma" and "no evidence" in r["why"] for r in missing)
+    assert set(WHY) == set(TERMS)
 
 
 def test_bad_confidence_settings_are_refused():

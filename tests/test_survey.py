@@ -176,6 +176,11 @@ def test_an_object_with_inconsistent_hypotheses_and_a_floor_laden_cloud_is_flagg
     assert e["scale_inlier_fraction"] < 0.3 and e["cloud_fit_fraction"] < 0.7
     assert b["low_confidence"] and b["confidence"] < 0.5
     assert b["predicted_error_m"] > 0.13
+    # the row says why: the pose explains none of the cloud, and 80 % of the hypotheses
+    # disagree on the scale (4 of 5 templates per frame and 3 of 6 frames got wrong ranges)
+    named = {r["term"]: r for r in b["confidence_reasons"]}
+    assert b["confidence_reasons"][0]["term"] == "cloud_mostly_unexplained"
+    assert "80 % of the hypotheses disagree on the scale" in named["scale_outliers"]["why"]
 
 
 def test_a_dense_failure_reaches_the_row_through_the_cloud_report(tmp_path):
@@ -195,9 +200,14 @@ def test_failed_object_is_flagged_without_numbers(dive):
     t = dive_table(dive["report"], dive["files"])
     assert t["low_confidence"].tolist() == [False, False, True, True]
     assert t.iloc[2:][["confidence", "burial_depth_lo_m", "predicted_error_m"]].isna().all().all()
+    assert (t.iloc[2:]["confidence_reasons"] == "").all()
     ok = t.iloc[:2]
     assert (ok["burial_depth_lo_m"] < ok["burial_depth_m"]).all()
     assert (ok["burial_depth_m"] < ok["burial_depth_hi_m"]).all()
+    # the largest share first, with the centimeters it adds (a fifth of the hypotheses of
+    # these clean drums fall outside the scale's consensus: 0.1 m per unit, 2 cm)
+    for cell in ok["confidence_reasons"]:
+        assert cell.startswith("20 % of the hypotheses disagree on the scale (+2 cm); ")
 
 
 def test_old_burial_json_without_a_flag_is_refused(dive, tmp_path):

@@ -160,6 +160,58 @@ height of 0.6-0.8 m, the height of three to four widths).
 config.yaml holds the fitted values the workflow uses."""
 
 
+def _cm(meters: float) -> str:
+    return f"{100 * abs(meters):.0f} cm"
+
+
+def _pct(fraction: float) -> str:
+    return f"{100 * fraction:.0f} %"
+
+
+WHY = {
+    "depth_spread": lambda e: f"the inlier hypotheses' depths spread {_cm(e['depth_spread_m'])}",
+    "icp_depth_change": lambda e: (
+        f"ICP moved the depth {_cm(e['icp_depth_change_m'])} from the monocular poses'"
+    ),
+    "scale_depth_sigma": lambda e: (
+        f"the scale is loose ({_cm(e['scale_depth_sigma_m'])} of depth per std)"
+    ),
+    "plane_rmse": lambda e: f"the floor is rough (plane RMS {_cm(e['plane_rmse_m'])})",
+    "floor_gap": lambda e: f"floor seen on {_pct(e['floor_coverage'])} of the sides",
+    "cloud_unexplained": lambda e: (
+        f"{_pct(1 - e['cloud_fit_fraction'])} of the object cloud is off the posed CAD"
+    ),
+    "cloud_mostly_unexplained": lambda e: (
+        f"{_pct(1 - e.get('cloud_fit_fraction_upper', e['cloud_fit_fraction']))} of the upper "
+        f"object cloud is off the posed CAD (knee {_pct(UNEXPLAINED_KNEE)})"
+    ),
+    "cad_unseen": lambda e: f"{_pct(1 - e['cad_seen_fraction'])} of the posed CAD has no cloud",
+    "cad_mostly_unseen": lambda e: (
+        f"{_pct(1 - e['cad_seen_fraction'])} of the posed CAD has no cloud near it "
+        f"(knee {_pct(CAD_UNSEEN_KNEE)})"
+    ),
+    "rotation_outliers": lambda e: (
+        f"{_pct(1 - e['rotation_inlier_fraction'])} of the hypotheses disagree on the rotation"
+    ),
+    "scale_outliers": lambda e: (
+        f"{_pct(1 - e['scale_inlier_fraction'])} of the hypotheses disagree on the scale"
+    ),
+    "size_mismatch": lambda e: (
+        f"the object in the cloud is {e['cloud_size_ratio']:.2f} times the CAD's size"
+    ),
+    "silhouette_miss": lambda e: f"silhouette IoU {e['silhouette_iou']:.2f}",
+    "silhouette_poor": lambda e: (
+        f"the posed CAD's outline fits the masks poorly (IoU {e['silhouette_iou']:.2f}, "
+        f"knee {SILHOUETTE_KNEE})"
+    ),
+    "upright_slender": lambda e: (
+        f"a slender object on end ({e['upright_slenderness']:.1f} times as tall as wide)"
+    ),
+}
+"""Each term in words, with the evidence it reads: why an object's predicted error is what
+it is (burial.json's ``confidence_reasons``, burial.csv's column of that name)."""
+
+
 def terms(evidence: Mapping) -> dict:
     """The score's terms of one object; None where the evidence lacks what a term needs."""
     out = {}
@@ -188,8 +240,29 @@ def predicted_error(evidence: Mapping, conf: Mapping | None = None) -> float:
     return total
 
 
+def reasons(evidence: Mapping, conf: Mapping | None = None, min_m: float = 0.005) -> list[dict]:
+    """The terms that make up the predicted error (:func:`predicted_error`), largest first,
+    those of at least ``min_m`` meters: ``{"term", "error_m", "why"}``, ``why`` the term in
+    words (:data:`WHY`). A term with a weight but no evidence says so; it counts as the
+    threshold."""
+    conf = {**CONFIDENCE_CONF, **(conf or {})}
+    out = []
+    for name, value in terms(evidence).items():
+        w = float(conf["weights"].get(name, 0.0))
+        if not w:
+            continue
+        if value is None:
+            error, why = conf["threshold_m"], f"no evidence for {name} (counts as the threshold)"
+        else:
+            error, why = w * value, WHY[name](evidence)
+        if error >= min_m:
+            out.append({"term": name, "error_m": error, "why": why})
+    return sorted(out, key=lambda r: -r["error_m"])
+
+
 def score(evidence: Mapping, conf: Mapping | None = None) -> dict:
-    """``predicted_error_m``, ``confidence`` and ``low_confidence`` of one object."""
+    """``predicted_error_m``, ``confidence``, ``low_confidence`` and ``confidence_reasons``
+    (:func:`reasons`) of one object."""
     conf = {**CONFIDENCE_CONF, **(conf or {})}
     if not conf["threshold_m"] > 0:
         raise ValueError(f"confidence threshold_m must be positive, got {conf['threshold_m']}")
@@ -198,4 +271,5 @@ def score(evidence: Mapping, conf: Mapping | None = None) -> dict:
         "predicted_error_m": e,
         "confidence": 1.0 / (1.0 + (e / conf["threshold_m"]) ** 2),
         "low_confidence": bool(e > conf["threshold_m"]),
+        "confidence_reasons": reasons(evidence, conf),
     }

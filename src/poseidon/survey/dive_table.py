@@ -47,6 +47,7 @@ COLUMNS = [
     "confidence",
     "low_confidence",
     "predicted_error_m",
+    "confidence_reasons",
     "frames_used",
     "backends",
     "labelled_burial_depth_m",
@@ -60,7 +61,8 @@ COLUMNS = [
 """Columns of burial.csv; lengths in meters, tilt (axis from the floor normal) in degrees.
 ``burial_depth_lo_m``/``_hi_m``: the interval of burial.json; ``low_confidence``: true where
 the object's predicted error exceeds the calibrated threshold, and for every row without an
-estimate (nothing in it to trust)."""
+estimate (nothing in it to trust); ``confidence_reasons``: what makes up the predicted error,
+largest first, in words and centimeters (empty without an estimate: ``status`` says why)."""
 FLOAT_FORMAT = "%.10g"
 """CSV numbers: ten significant digits (0.1 mm at 1 km, 1e-7 degrees of latitude)."""
 REGION_COLUMNS = ["region", "region_name", "n_objects", "n_estimated", "lat", "lon", "radius_m"]
@@ -76,6 +78,12 @@ def trusted(values: pd.Series) -> pd.Series:
         return str(v).strip().lower() in ("false", "0", "0.0")
 
     return values.map(ok).astype(bool)
+
+
+def reasons_text(items: list | None, most: int = 3) -> str:
+    """The first ``most`` of burial.json's ``confidence_reasons`` as one line, each with the
+    centimeters it adds to the predicted error: why a row is, or is not, to be trusted."""
+    return "; ".join(f"{r['why']} (+{100 * r['error_m']:.0f} cm)" for r in (items or [])[:most])
 
 
 def _float(value) -> float:
@@ -125,6 +133,7 @@ def object_row(
         "confidence": _float(burial.get("confidence")) if ok else float("nan"),
         "low_confidence": bool(burial.get("low_confidence")) if ok else True,
         "predicted_error_m": _float(burial.get("predicted_error_m")) if ok else float("nan"),
+        "confidence_reasons": reasons_text(burial.get("confidence_reasons")) if ok else "",
         "frames_used": burial.get("frames_registered"),
         "backends": backends(masks, hypotheses, cameras),
     }
@@ -151,6 +160,7 @@ def skipped_row(object_id: str, source: Mapping, reason: str) -> dict:
         "water_depth_m": _float(source.get("depth_m")),
         "cad_model": source.get("cad_model"),
         "status": f"input: {reason}",
+        "confidence_reasons": "",
     }
 
 
@@ -208,10 +218,13 @@ def dive_regions(table: pd.DataFrame, report: Mapping, conf=None) -> pd.DataFram
 
 
 def read_table(path: Path) -> pd.DataFrame:
-    """A burial.csv or summary.csv as written, text columns as text ("" where empty)."""
+    """A burial.csv or summary.csv as written, text columns as text ("" where empty; a table
+    written before ``confidence_reasons`` existed reads with it empty)."""
     text = ("dive", "object_id", "cad_model", "status", "backends", "region", "region_name")
-    table = pd.read_csv(path, dtype=dict.fromkeys(text, str))
-    for col in text:
+    table = pd.read_csv(path, dtype=dict.fromkeys((*text, "confidence_reasons"), str))
+    if "confidence_reasons" not in table:
+        table["confidence_reasons"] = ""
+    for col in (*text, "confidence_reasons"):
         table[col] = table[col].fillna("")
     table["frames_used"] = table["frames_used"].astype("Int64")
     table["low_confidence"] = ~trusted(table["low_confidence"])

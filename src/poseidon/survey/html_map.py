@@ -106,6 +106,7 @@ def popup_html(row, picture: str | None, width: int, scene: str | None = None) -
             _fmt(row.confidence) + (" (low: do not trust)" if _is_low(row) else ""),
         ),
         ("predicted error", _fmt(row.predicted_error_m, 2, 1, " m")),
+        ("why", getattr(row, "confidence_reasons", "") or "–"),
         ("frames used", row.frames_used),
         ("labelled depth", _fmt(row.labelled_burial_depth_m, 2, 1, " m")),
         (
