@@ -130,3 +130,23 @@ def test_failed_object_still_gets_its_pictures(pictures, tmp_path):
         conf={"n_frames": 2, "tile_width": 160},
     )
     assert cv2.imread(str(frames)) is not None and cv2.imread(str(burial)) is not None
+
+
+def test_a_flagged_objects_title_says_why_on_a_second_line():
+    from poseidon.qa.qa import describe
+
+    burial = {
+        "status": "ok", "cad_model": "mousetrap", "burial_depth_m": 0.383, "burial_ratio": 0.39,
+        "buried_volume_fraction": 0.67, "tilt_deg": 17.2, "confidence": 0.16,
+        "low_confidence": True, "predicted_error_m": 0.21,
+        "confidence_reasons": [
+            {"term": "icp_depth_change", "error_m": 0.14, "why": "ICP moved the depth 38 cm"},
+            {"term": "scale_outliers", "error_m": 0.04, "why": "65 % disagree on the scale"},
+        ],
+    }  # fmt: skip
+    first, second = describe(burial, "d1/mousetrap_01").split("\n")
+    assert first.startswith("d1/mousetrap_01: mousetrap, burial depth 38.3 cm, ratio 0.39")
+    assert second == ("LOW CONFIDENCE, predicted error 21 cm: ICP moved the depth 38 cm (+14 cm)")
+    trusted = {**burial, "low_confidence": False, "confidence": 0.9}
+    assert "\n" not in describe(trusted, "d1/mousetrap_01")
+    assert describe({**burial, "confidence_reasons": []}, "x").endswith("predicted error 21 cm")

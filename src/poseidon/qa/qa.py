@@ -10,15 +10,24 @@ from poseidon.qa.pictures import ObjectPictures
 
 
 def describe(burial: dict, name: str) -> str:
-    """One line for a picture's title: the object and its burial numbers or status."""
+    """A picture's title: the object and its burial numbers or status; where the depth is
+    flagged, a second line with the predicted error and its largest reason (burial.json's
+    ``confidence_reasons``), what to look for in the picture."""
     if burial.get("status") != "ok":
         return f"{name}: {burial.get('cad_model', '')}, {burial.get('status')}"
-    return (
+    line = (
         f"{name}: {burial['cad_model']}, burial depth {100 * burial['burial_depth_m']:.1f} cm, "
         f"ratio {burial['burial_ratio']:.2f}, {100 * burial['buried_volume_fraction']:.0f}% "
         f"of the volume buried, tilt {burial['tilt_deg']:.0f}°, "
         f"confidence {burial['confidence']:.2f}"
     )
+    if not burial.get("low_confidence"):
+        return line
+    flag = f"LOW CONFIDENCE, predicted error {100 * burial['predicted_error_m']:.0f} cm"
+    reasons = burial.get("confidence_reasons") or []
+    if reasons:
+        flag += f": {reasons[0]['why']} (+{100 * reasons[0]['error_m']:.0f} cm)"
+    return f"{line}\n{flag}"
 
 
 def run(
