@@ -202,6 +202,7 @@ def score(work: Path, obj_dir: Path, scene, n_images: int) -> dict:
         "registered": len(stems) / n_images,
         "cam_rms": alignment_rms(T_est[:, :3, 3], T_true[:, :3, 3]) / distance,
         "focal_err": abs(K[0, 0] / gt["K"][0][0] - 1.0),
+        "focal_err_signed": float(K[0, 0] / gt["K"][0][0] - 1.0),
         "pp_err_deg": float(np.degrees(np.arctan(lens["pp_err_px"] / K[0, 0]))),
         "k1_err": lens["k1_err"],
         "ray_med_px": lens["ray_med_px"],
