@@ -402,16 +402,17 @@ refine_pose:
   # seven evaluation sets (fcab237) it switched six depth charges: normal s20 1.5 -> 3.0 cm,
   # right way up and no longer flagged; hard s2 14.0 -> 1.3, s5 6.1 -> 5.2, s7 17.6 -> 9.8,
   # s8 48 -> 48 cm; and hard s2's other one 12.5 -> 38.9 cm, into a mode whose silhouette
-  # the masks reject (IoU 0.41; flagged before and after). The flipped depth charges' other
-  # modes cost 0.73-0.85 of the voted one's best; right objects have other modes up to 13 %
-  # cheaper (hard s19 mousetrap_02; a smoke float and two mousetraps 4-7 %). 1: never switch.
+  # the masks reject (IoU 0.41; flagged before and after; now vetoed, below). The flipped
+  # depth charges' other modes cost 0.73-0.85 of the voted one's best; right objects have
+  # other modes up to 13 % cheaper (hard s19 mousetrap_02; a smoke float and two mousetraps
+  # 4-7 %). 1: never switch.
   icp_mode_margin: 0.15
   icp_mode_min: 2
   # The masks can veto that switch: where the switched average's silhouette IoU (the CAD above
   # the floor plane, against the masks) is below this fraction of the voted average's, the
-  # vote stands. Measured at fcab237: hard s2's wrong switch fell to 0.70 of its IoU
-  # (0.578 -> 0.406); the other six switches kept 0.91-1.12 (the sample dive's 0.92).
-  # 0: the masks never veto.
+  # vote stands. Measured as refine_pose computes it (e21e951): hard s2's wrong switch fell to
+  # 0.67 of its IoU (0.602 -> 0.406); the other six switches kept 0.92-1.12 (the sample
+  # dive's 0.92). 0: the masks never veto.
   icp_mode_iou_ratio: 0.8
   # RANSAC inlier threshold of the rotation averaging (rad).
   rotation_threshold_rad: 0.2

@@ -224,20 +224,28 @@ def terms(evidence: Mapping) -> dict:
     return out
 
 
-def predicted_error(evidence: Mapping, conf: Mapping | None = None) -> float:
-    """Weighted sum of the terms (m). A term with a weight but no value counts as the
-    threshold itself: missing evidence is not good evidence."""
-    conf = {**CONFIDENCE_CONF, **(conf or {})}
+def _contributions(evidence: Mapping, conf: Mapping) -> list[tuple[str, float, bool]]:
+    """Each weighted term's share of the predicted error (m) and whether its evidence was
+    there: a term with a weight but no value counts as the threshold itself (missing
+    evidence is not good evidence)."""
     weights = conf["weights"]
     unknown = set(weights) - set(TERMS)
     if unknown:
         raise ValueError(f"confidence weights: unknown terms {sorted(unknown)}")
-    total = 0.0
+    out = []
     for name, value in terms(evidence).items():
         w = float(weights.get(name, 0.0))
         if w:
-            total += conf["threshold_m"] if value is None else w * value
-    return total
+            out.append(
+                (name, conf["threshold_m"] if value is None else w * value, value is not None)
+            )
+    return out
+
+
+def predicted_error(evidence: Mapping, conf: Mapping | None = None) -> float:
+    """Weighted sum of the terms (m); see :func:`_contributions` for missing evidence."""
+    conf = {**CONFIDENCE_CONF, **(conf or {})}
+    return float(sum(error for _, error, _ in _contributions(evidence, conf)))
 
 
 def reasons(evidence: Mapping, conf: Mapping | None = None, min_m: float = 0.005) -> list[dict]:
@@ -246,18 +254,25 @@ def reasons(evidence: Mapping, conf: Mapping | None = None, min_m: float = 0.005
     words (:data:`WHY`). A term with a weight but no evidence says so; it counts as the
     threshold."""
     conf = {**CONFIDENCE_CONF, **(conf or {})}
-    out = []
-    for name, value in terms(evidence).items():
-        w = float(conf["weights"].get(name, 0.0))
-        if not w:
-            continue
-        if value is None:
-            error, why = conf["threshold_m"], f"no evidence for {name} (counts as the threshold)"
-        else:
-            error, why = w * value, WHY[name](evidence)
-        if error >= min_m:
-            out.append({"term": name, "error_m": error, "why": why})
+    out = [
+        {
+            "term": name,
+            "error_m": error,
+            "why": WHY[name](evidence)
+            if seen
+            else f"no evidence for {name} (counts as the threshold)",
+        }
+        for name, error, seen in _contributions(evidence, conf)
+        if error >= min_m
+    ]
     return sorted(out, key=lambda r: -r["error_m"])
+
+
+def reasons_text(items: list | None, most: int = 3) -> str:
+    """The first ``most`` of :func:`reasons`' items as one line, each with the centimeters it
+    adds to the predicted error: why a row is, or is not, to be trusted (burial.csv, the QA
+    pictures' titles)."""
+    return "; ".join(f"{r['why']} (+{100 * r['error_m']:.0f} cm)" for r in (items or [])[:most])
 
 
 def score(evidence: Mapping, conf: Mapping | None = None) -> dict:

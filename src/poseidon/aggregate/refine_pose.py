@@ -146,7 +146,7 @@ def mode_vetoed(silhouettes: dict | None, ratio: float) -> bool:
     IoU below ``ratio`` times the voted one's. The switch is made on the cloud alone, and the
     cloud of a half-seen object can be fitted by a pose whose outline is wrong (a depth charge
     of a synthetic dive switched from 12.5 to 38.9 cm off, its IoU falling from 0.60 to 0.41,
-    while the six other switches kept 0.91-1.12 of theirs). Without masks or a floor the
+    while the six other switches kept 0.92-1.12 of theirs). Without masks or a floor the
     cloud decides."""
     if not silhouettes or silhouettes.get("voted") is None or silhouettes.get("switched") is None:
         return False

@@ -5,6 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from poseidon.aggregate.confidence import reasons_text
 from poseidon.inputs.cad import CadModel, cad_for
 from poseidon.qa.pictures import ObjectPictures
 
@@ -24,10 +25,8 @@ def describe(burial: dict, name: str) -> str:
     if not burial.get("low_confidence"):
         return line
     flag = f"LOW CONFIDENCE, predicted error {100 * burial['predicted_error_m']:.0f} cm"
-    reasons = burial.get("confidence_reasons") or []
-    if reasons:
-        flag += f": {reasons[0]['why']} (+{100 * reasons[0]['error_m']:.0f} cm)"
-    return f"{line}\n{flag}"
+    first = reasons_text(burial.get("confidence_reasons"), most=1)
+    return f"{line}\n{flag}: {first}" if first else f"{line}\n{flag}"
 
 
 def run(

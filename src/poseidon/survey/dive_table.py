@@ -15,6 +15,7 @@ import geopandas as gpd
 import numpy as np
 import pandas as pd
 
+from poseidon.aggregate.confidence import reasons_text
 from poseidon.core.io import read_json
 from poseidon.survey.regions import (
     REFERENCE_RATES_CM_YR,
@@ -78,12 +79,6 @@ def trusted(values: pd.Series) -> pd.Series:
         return str(v).strip().lower() in ("false", "0", "0.0")
 
     return values.map(ok).astype(bool)
-
-
-def reasons_text(items: list | None, most: int = 3) -> str:
-    """The first ``most`` of burial.json's ``confidence_reasons`` as one line, each with the
-    centimeters it adds to the predicted error: why a row is, or is not, to be trusted."""
-    return "; ".join(f"{r['why']} (+{100 * r['error_m']:.0f} cm)" for r in (items or [])[:most])
 
 
 def _float(value) -> float:
