@@ -216,10 +216,11 @@ def read_table(path: Path) -> pd.DataFrame:
     """A burial.csv or summary.csv as written, text columns as text ("" where empty; a table
     written before ``confidence_reasons`` existed reads with it empty)."""
     text = ("dive", "object_id", "cad_model", "status", "backends", "region", "region_name")
-    table = pd.read_csv(path, dtype=dict.fromkeys((*text, "confidence_reasons"), str))
+    text += ("confidence_reasons",)
+    table = pd.read_csv(path, dtype=dict.fromkeys(text, str))
     if "confidence_reasons" not in table:
         table["confidence_reasons"] = ""
-    for col in (*text, "confidence_reasons"):
+    for col in text:
         table[col] = table[col].fillna("")
     table["frames_used"] = table["frames_used"].astype("Int64")
     table["low_confidence"] = ~trusted(table["low_confidence"])
