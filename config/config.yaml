@@ -437,6 +437,13 @@ refine_pose:
   size_correction: true
   size_correction_max: 0.5
   size_samples: 20000
+  # Stereo puts weakly textured, curved surfaces behind themselves (the lamp's shading moves
+  # with the camera over them as a highlight does), never in front: once fitted, the
+  # similarity goes on without the cloud points more than this far inside the resized CAD
+  # (m; null: the symmetric fit only). On the normal synthetic dives half of an upright depth
+  # charge's cloud lay 2-9 cm inside it and shrank the CAD 7-11 %; a drum's cloud lies within
+  # 2 cm of it. Where the cut keeps fewer than half of the points, the symmetric fit stays.
+  size_inside_m: 0.02
   # Random seed (CAD sampling, cloud thinning).
   seed: 0
 

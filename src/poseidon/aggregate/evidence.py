@@ -147,6 +147,9 @@ def cloud_similarity(
     max_points: int = 5000,
     seed: int = 0,
     tol: float = 1e-6,
+    normals_obj: np.ndarray | None = None,
+    inside_m: float | None = None,
+    min_kept: float = 0.5,
 ) -> tuple[float, np.ndarray, np.ndarray] | None:
     """The similarity ``x -> k R x + t`` (world to world) that best puts the posed CAD
     surface samples on the cloud points, from the final pose: ``(k, R, t)``. Each round pairs
@@ -164,6 +167,15 @@ def cloud_similarity(
     scale converges slowly (a one-sided view trades it against the shift): after 20 rounds a
     10 % error shows as 7 %. Pass dense samples (their spacing biases ``k`` low). The cloud is
     thinned to ``max_points`` (seeded); None where it has fewer than 50 points.
+
+    With ``normals_obj`` (the samples' outward normals) and ``inside_m``, the fit goes on
+    from there leaving out, each round, the pairs whose cloud point lies more than
+    ``inside_m`` inside the resized CAD (:func:`_fit_similarity`). Stereo reconstructs weakly
+    textured, curved surfaces behind themselves under a lamp that moves with the camera (its
+    shading moves over the surface as a highlight does), never in front: on the synthetic
+    dives half of a depth charge's cloud lay 2-9 cm inside it, which shrank the CAD 7-11 %.
+    Where that cut keeps fewer than ``min_kept`` of the points, the outward noise has pushed
+    the CAD out of the cloud, and the symmetric fit is returned.
     """
     cloud = np.asarray(cloud, dtype=float)
     if len(cloud) < 50:
@@ -172,11 +184,30 @@ def cloud_similarity(
         cloud = cloud[np.random.default_rng(seed).choice(len(cloud), max_points, replace=False)]
     posed = apply(T_obj2world, surface_obj)
     tree = cKDTree(posed)
-    s, R, t = 1.0, np.eye(3), np.zeros(3)
+    start = (1.0, np.eye(3), np.zeros(3))
+    symmetric, _ = _fit_similarity(tree, posed, None, cloud, start, rounds, trim, tol, None)
+    if normals_obj is None or inside_m is None:
+        return symmetric
+    normals = np.asarray(normals_obj, dtype=float) @ np.asarray(T_obj2world)[:3, :3].T
+    one_sided, kept = _fit_similarity(
+        tree, posed, normals, cloud, symmetric, rounds, trim, tol, inside_m
+    )
+    return one_sided if kept >= min_kept else symmetric
+
+
+def _fit_similarity(tree, posed, normals, cloud, start, rounds, trim, tol, inside_m):
+    """The rounds of :func:`cloud_similarity` from ``start`` = (k, R, t); ``inside_m`` None:
+    symmetric. Returns ((k, R, t), the share of the cloud points the last round kept)."""
+    s, R, t = start
+    keep = np.ones(len(cloud), bool)
     for _ in range(rounds):
         # the cloud taken back through the similarity meets the posed CAD's fixed tree
-        d, idx = tree.query((cloud - t) @ R / s)
+        back = (cloud - t) @ R / s
+        d, idx = tree.query(back)
         keep = d <= np.median(d) + trim * robust_std(d)
+        if inside_m is not None:
+            depth_out = s * np.sum((back - posed[idx]) * normals[idx], axis=1)
+            keep &= depth_out >= -inside_m
         a, b = posed[idx[keep]], cloud[keep]
         a_c, b_c = a - a.mean(axis=0), b - b.mean(axis=0)
         R = Rotation.align_vectors(b_c, a_c)[0].as_matrix()
@@ -186,7 +217,7 @@ def cloud_similarity(
         s, t = s_new, t_new
         if done:
             break
-    return s, R, t
+    return (s, R, t), float(keep.mean())
 
 
 def upright_slenderness(verts_obj: np.ndarray, T_obj2floor: np.ndarray) -> dict:

@@ -52,6 +52,7 @@ default_conf = {
     "size_correction": True,
     "size_correction_max": 0.5,
     "size_samples": 20000,
+    "size_inside_m": 0.02,
     "seed": 0,
 }
 
@@ -185,8 +186,17 @@ def sizing(T_obj2world: np.ndarray, cad: CadModel, cloud: np.ndarray, refined: b
     similarity = None
     if len(cloud):
         mesh = cad.load_mesh(conf["coat_m"])
-        surface, _ = trimesh.sample.sample_surface(mesh, conf["size_samples"], seed=conf["seed"])
-        similarity = cloud_similarity(surface, T_obj2world, cloud, seed=conf["seed"])
+        surface, faces = trimesh.sample.sample_surface(
+            mesh, conf["size_samples"], seed=conf["seed"]
+        )
+        similarity = cloud_similarity(
+            surface,
+            T_obj2world,
+            cloud,
+            seed=conf["seed"],
+            normals_obj=mesh.face_normals[faces],
+            inside_m=conf["size_inside_m"],
+        )
     return size_correction(similarity, refined, conf)
 
 

@@ -210,6 +210,7 @@ properties:
       coat_m: {type: number, minimum: 0, maximum: 0.2}
       size_correction: {type: boolean}
       size_correction_max: {type: number, exclusiveMinimum: 0}
+      size_inside_m: {type: [number, 'null'], exclusiveMinimum: 0}
       size_samples: {type: integer, minimum: 100}
       seed: {type: integer}
     additionalProperties: false
