@@ -174,8 +174,10 @@ def cloud_similarity(
     textured, curved surfaces behind themselves under a lamp that moves with the camera (its
     shading moves over the surface as a highlight does), never in front: on the synthetic
     dives half of a depth charge's cloud lay 2-9 cm inside it, which shrank the CAD 7-11 %.
-    Where that cut keeps fewer than ``min_kept`` of the points, the outward noise has pushed
-    the CAD out of the cloud, and the symmetric fit is returned.
+    Leaving out points behind the surface can only move it out: where the one-sided fit comes
+    out smaller than the symmetric one, it has slid elsewhere (a thin rocket mostly buried,
+    off 9 -> 17 cm), and where it keeps fewer than ``min_kept`` of the points the outward noise
+    has pushed the CAD off the cloud. Either way the symmetric fit is returned.
     """
     cloud = np.asarray(cloud, dtype=float)
     if len(cloud) < 50:
@@ -192,7 +194,7 @@ def cloud_similarity(
     one_sided, kept = _fit_similarity(
         tree, posed, normals, cloud, symmetric, rounds, trim, tol, inside_m
     )
-    return one_sided if kept >= min_kept else symmetric
+    return one_sided if kept >= min_kept and one_sided[0] >= symmetric[0] else symmetric
 
 
 def _fit_similarity(tree, posed, normals, cloud, start, rounds, trim, tol, inside_m):
