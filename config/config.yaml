@@ -442,8 +442,13 @@ refine_pose:
   # similarity goes on without the cloud points more than this far inside the resized CAD
   # (m; null: the symmetric fit only). On the normal synthetic dives half of an upright depth
   # charge's cloud lay 2-9 cm inside it and shrank the CAD 7-11 %; a drum's cloud lies within
-  # 2 cm of it. Where the cut keeps fewer than half of the points, the symmetric fit stays.
+  # 2 cm of it. The symmetric fit stays where the cut keeps fewer than half of the points or
+  # shrinks the CAD, and for models narrower than size_inside_min_diameter_m (Table 1
+  # diameter): the bias grows with the surface's radius, and on a thin rocket (0.18 m) it is
+  # within the cloud's noise, whose outward part the cut then takes for size (hard seed 4's
+  # mousetrap 2.1 -> 6.3 cm; +12 % on a synthetic 9 cm rocket with 2 cm of noise).
   size_inside_m: 0.02
+  size_inside_min_diameter_m: 0.3
   # Random seed (CAD sampling, cloud thinning).
   seed: 0
 

@@ -140,6 +140,50 @@ def test_a_crust_shows_as_size_unless_the_cad_is_grown_by_it():
     assert cloud_similarity(grown, T, cloud)[0] == pytest.approx(1.0, abs=0.006)
 
 
+def _upright_cylinder_cloud(radius, height, noise, behind, seed, k=1.08):
+    """A cylinder standing 0.1 m deep in the floor, seen from five cameras along an arc 2.5 m
+    off and 1.8 m up, in a world ``k`` times too large; ``behind`` of its side's points lie
+    2-9 cm inside it (towards its axis), as stereo put half of an upright depth charge's
+    cloud on the synthetic dives. Returns (the CAD, its samples and their normals, the
+    scaled pose, the scaled cloud)."""
+    rng = np.random.default_rng(seed)
+    mesh = trimesh.creation.cylinder(radius=radius, height=height, sections=64)
+    T = make_T(np.eye(3), [0.0, 0.0, height / 2 - 0.1])
+    pts, faces = trimesh.sample.sample_surface(mesh, 8000, seed=seed)
+    P, N = apply(T, pts), mesh.face_normals[faces]
+    arc = np.radians(np.linspace(-40, 40, 5))
+    cams = np.column_stack([2.5 * np.sin(arc), -2.5 * np.cos(arc), np.full(5, 1.8)])
+    to_cam = cams[None] - P[:, None]
+    seen = (np.einsum("pcj,pj->pc", to_cam, N) > 0.2 * np.linalg.norm(to_cam, axis=2)).any(1)
+    seen &= P[:, 2] > 0
+    P, N = P[seen], N[seen]
+    pushed = (np.abs(N[:, 2]) < 0.5) & (rng.random(len(P)) < behind)
+    P = P - (pushed * rng.uniform(0.02, 0.09, len(P)))[:, None] * N * [1, 1, 0]
+    P = P + rng.normal(scale=noise, size=P.shape)
+    surface, sampled = trimesh.sample.sample_surface(mesh, 20000, seed=1)
+    return surface, mesh.face_normals[sampled], make_T(np.eye(3), k * T[:3, 3]), k * P
+
+
+def test_a_cloud_behind_its_curved_side_does_not_shrink_the_cad():
+    """An upright depth charge (0.22 m radius) whose side's cloud lies 2-9 cm inside it for
+    55 % of its points: the symmetric similarity shrinks the CAD more than 10 %; leaving out
+    the points more than 2 cm inside brings k within 1.5 % of the scale's error."""
+    surface, normals, T, cloud = _upright_cylinder_cloud(0.22, 0.70, 0.005, 0.55, 1)
+    assert cloud_similarity(surface, T, cloud)[0] / 1.08 - 1 < -0.10
+    one_sided = cloud_similarity(surface, T, cloud, normals_obj=normals, inside_m=0.02)
+    assert one_sided[0] / 1.08 - 1 == pytest.approx(0.0, abs=0.015)
+
+
+@pytest.mark.parametrize(("radius", "height"), [(0.38, 1.07), (0.09, 0.99)])
+def test_the_one_sided_fit_leaves_an_unbiased_cloud_as_it_is(radius, height):
+    """A drum and a thin rocket whose clouds carry 1 cm of noise and no bias: the one-sided
+    fit gives k within 1 % of the truth, as the symmetric one does."""
+    surface, normals, T, cloud = _upright_cylinder_cloud(radius, height, 0.01, 0.0, 0)
+    one_sided = cloud_similarity(surface, T, cloud, normals_obj=normals, inside_m=0.02)
+    assert one_sided[0] / 1.08 - 1 == pytest.approx(0.0, abs=0.01)
+    assert cloud_similarity(surface, T, cloud)[0] / 1.08 - 1 == pytest.approx(0.0, abs=0.01)
+
+
 def test_size_correction_is_applied_only_to_a_plausible_fit_after_icp():
     conf = {"size_correction": True, "size_correction_max": 0.5}
     sim = (1.08, np.eye(3), np.zeros(3))

@@ -53,6 +53,7 @@ default_conf = {
     "size_correction_max": 0.5,
     "size_samples": 20000,
     "size_inside_m": 0.02,
+    "size_inside_min_diameter_m": 0.3,
     "seed": 0,
 }
 
@@ -181,9 +182,12 @@ def sizing(T_obj2world: np.ndarray, cad: CadModel, cloud: np.ndarray, refined: b
     CAD grown by ``coat_m`` onto the whole object cloud (``size_samples`` surface samples),
     found even where it is not applied (burial's evidence weighs its ratio). The crust is
     the object's, not the scale's: against the bare CAD, the encrusted objects of the
-    synthetic dives showed 1-7 % larger than at their true scale. ``cloud``: the scaled
+    synthetic dives showed 1-7 % larger than at their true scale. For models at least
+    ``size_inside_min_diameter_m`` wide the fit then leaves out the cloud points more than
+    ``size_inside_m`` inside the CAD (:func:`cloud_similarity`). ``cloud``: the scaled
     object cloud."""
     similarity = None
+    one_sided = cad.diameter_m >= conf["size_inside_min_diameter_m"]
     if len(cloud):
         mesh = cad.load_mesh(conf["coat_m"])
         surface, faces = trimesh.sample.sample_surface(
@@ -195,7 +199,7 @@ def sizing(T_obj2world: np.ndarray, cad: CadModel, cloud: np.ndarray, refined: b
             cloud,
             seed=conf["seed"],
             normals_obj=mesh.face_normals[faces],
-            inside_m=conf["size_inside_m"],
+            inside_m=conf["size_inside_m"] if one_sided else None,
         )
     return size_correction(similarity, refined, conf)
 
