@@ -144,8 +144,8 @@ def _upright_cylinder_cloud(radius, height, noise, behind, seed, k=1.08):
     """A cylinder standing 0.1 m deep in the floor, seen from five cameras along an arc 2.5 m
     off and 1.8 m up, in a world ``k`` times too large; ``behind`` of its side's points lie
     2-9 cm inside it (towards its axis), as stereo put half of an upright depth charge's
-    cloud on the synthetic dives. Returns (the CAD, its samples and their normals, the
-    scaled pose, the scaled cloud)."""
+    cloud on the synthetic dives. Returns (the CAD's samples, their normals, the scaled
+    pose, the scaled cloud)."""
     rng = np.random.default_rng(seed)
     mesh = trimesh.creation.cylinder(radius=radius, height=height, sections=64)
     T = make_T(np.eye(3), [0.0, 0.0, height / 2 - 0.1])
@@ -172,6 +172,31 @@ def test_a_cloud_behind_its_curved_side_does_not_shrink_the_cad():
     assert cloud_similarity(surface, T, cloud)[0] / 1.08 - 1 < -0.10
     one_sided = cloud_similarity(surface, T, cloud, normals_obj=normals, inside_m=0.02)
     assert one_sided[0] / 1.08 - 1 == pytest.approx(0.0, abs=0.015)
+
+
+def test_the_symmetric_fit_stays_where_the_cut_keeps_too_few_points():
+    """The same cloud with ``min_kept`` 1: the cut leaves points out, so the symmetric fit is
+    returned, as it is where outward noise has pushed the CAD off the cloud."""
+    surface, normals, T, cloud = _upright_cylinder_cloud(0.22, 0.70, 0.005, 0.55, 1)
+    symmetric = cloud_similarity(surface, T, cloud)
+    kept_all = cloud_similarity(surface, T, cloud, normals_obj=normals, inside_m=0.02, min_kept=1.0)
+    assert kept_all[0] == symmetric[0]
+
+
+@pytest.mark.parametrize(("min_diameter", "expected"), [(0.3, 0.0), (0.5, -0.13)])
+def test_the_one_sided_size_fit_is_for_models_at_least_so_wide(tmp_path, min_diameter, expected):
+    """refine_pose's sizing of that depth charge (a 0.44 m wide CAD): one-sided with
+    ``size_inside_min_diameter_m`` 0.3 (k within 1.5 %), symmetric with 0.5 (13 % small)."""
+    from poseidon.aggregate.refine_pose import default_conf, sizing
+    from poseidon.inputs.cad import CadModel
+
+    path = tmp_path / "charge.ply"
+    trimesh.creation.cylinder(radius=0.22, height=0.70, sections=64).export(path)
+    cad = CadModel("charge", path, "charge", 0.44, 0.70, None, "charge", 0.83)
+    _, _, T, cloud = _upright_cylinder_cloud(0.22, 0.70, 0.005, 0.55, 1)
+    conf = {**default_conf, "coat_m": 0.0, "size_inside_min_diameter_m": min_diameter}
+    sized = sizing(T, cad, cloud, True, conf)
+    assert sized["ratio"] / 1.08 - 1 == pytest.approx(expected, abs=0.015)
 
 
 @pytest.mark.parametrize(("radius", "height"), [(0.38, 1.07), (0.09, 0.99)])
