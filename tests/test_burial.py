@@ -8,7 +8,7 @@ import trimesh
 from scipy.spatial.transform import Rotation
 
 from poseidon.aggregate.burial import burial_measures, object_in_floor
-from poseidon.aggregate.evidence import cloud_similarity
+from poseidon.aggregate.evidence import cloud_similarity, outward_noise, robust_std
 from poseidon.aggregate.measures import axis_tilt, buried_volume_fraction, sized_in
 from poseidon.aggregate.refine_pose import size_correction
 from poseidon.geometry.plane import fit_plane, floor_frame, orient_towards
@@ -172,6 +172,39 @@ def test_a_cloud_behind_its_curved_side_does_not_shrink_the_cad():
     assert cloud_similarity(surface, T, cloud)[0] / 1.08 - 1 < -0.10
     one_sided = cloud_similarity(surface, T, cloud, normals_obj=normals, inside_m=0.02)
     assert one_sided[0] / 1.08 - 1 == pytest.approx(0.0, abs=0.015)
+
+
+def test_a_noisy_unbiased_cloud_is_not_grown_by_the_cut():
+    """An upright depth charge whose cloud has 2 cm of noise and no bias: the fixed 2 cm cut
+    leaves out the noise's inner tail and grows the CAD more than 3 %; widened to 2 sigmas of
+    the outward noise it keeps k within 1.5 %."""
+    surface, normals, T, cloud = _upright_cylinder_cloud(0.22, 0.70, 0.02, 0.0, 0)
+    kw = dict(normals_obj=normals, inside_m=0.02)
+    assert cloud_similarity(surface, T, cloud, **kw)[0] / 1.08 - 1 > 0.03
+    adaptive = cloud_similarity(surface, T, cloud, inside_sigmas=2.0, **kw)
+    assert adaptive[0] / 1.08 - 1 == pytest.approx(0.0, abs=0.015)
+
+
+def test_the_widened_cut_still_leaves_out_a_cloud_behind_its_side():
+    """The 55 %-behind cloud of 0.5 cm noise: its outward noise is below the fixed cut's, so
+    the widened cut keeps k within 1.5 %, where the symmetric fit is more than 10 % small."""
+    surface, normals, T, cloud = _upright_cylinder_cloud(0.22, 0.70, 0.005, 0.55, 1)
+    kw = dict(normals_obj=normals, inside_m=0.02, inside_sigmas=2.0)
+    assert cloud_similarity(surface, T, cloud, **kw)[0] / 1.08 - 1 == pytest.approx(0, abs=0.015)
+
+
+def test_outward_noise_is_read_from_the_peak_of_a_biased_sample():
+    """Depths of a 1 cm normal, 55 % of them pushed 2-9 cm further in, about a surface 4 cm
+    off the peak: the noise comes back within 20 % of 1 cm either way (the mode's own
+    scatter), where the points outside the surface give 5 cm and the MAD of all 3.9 cm."""
+    rng = np.random.default_rng(0)
+    d = rng.normal(scale=0.01, size=4000)
+    pushed = rng.random(len(d)) < 0.55
+    d[pushed] -= rng.uniform(0.02, 0.09, int(pushed.sum()))
+    assert outward_noise(d) == pytest.approx(0.01, rel=0.2)
+    assert outward_noise(d + 0.04) == pytest.approx(0.01, rel=0.2)
+    assert np.median((d + 0.04)[d + 0.04 > 0]) / 0.6745 > 0.04
+    assert robust_std(d) > 0.03
 
 
 def test_the_symmetric_fit_stays_where_the_cut_keeps_too_few_points():

@@ -28,6 +28,33 @@ def robust_std(values: np.ndarray) -> float:
     return float(1.4826 * np.median(np.abs(v - np.median(v))))
 
 
+def half_sample_mode(values: np.ndarray) -> float:
+    """The densest value of a sample (Bickel's half-sample mode): the shortest interval that
+    holds half of the values, then the shortest holding half of those, down to three. Unlike
+    the median it stays on the peak of a skewed sample (a cloud whose bias puts a long tail of
+    points on one side of the surface)."""
+    x = np.sort(np.asarray(values, dtype=float))
+    while len(x) > 3:
+        h = (len(x) + 1) // 2
+        i = int(np.argmin(x[h - 1 :] - x[: len(x) - h + 1]))
+        x = x[i : i + h]
+    return float(x.mean()) if len(x) else 0.0
+
+
+def outward_noise(depth_out: np.ndarray) -> float:
+    """The noise of a cloud about a surface whose bias can only put points behind it: the std
+    of a normal whose outer half the points beyond the depths' densest value
+    (:func:`half_sample_mode`) are, from their median distance to it (0.6745 std for a
+    half-normal). Measured from the peak, not from the surface, it does not grow where the
+    surface is off the cloud. 0 where there are no depths."""
+    d = np.asarray(depth_out, dtype=float)
+    if not len(d):
+        return 0.0
+    mode = half_sample_mode(d)
+    out = d[d > mode] - mode
+    return float(np.median(out) / 0.6745) if len(out) else 0.0
+
+
 def hypothesis_depths(
     vertices: np.ndarray, poses: np.ndarray, T_floor2world: np.ndarray
 ) -> np.ndarray:
@@ -150,6 +177,7 @@ def cloud_similarity(
     normals_obj: np.ndarray | None = None,
     inside_m: float | None = None,
     min_kept: float = 0.5,
+    inside_sigmas: float = 0.0,
 ) -> tuple[float, np.ndarray, np.ndarray] | None:
     """The similarity ``x -> k R x + t`` (world to world) that best puts the posed CAD
     surface samples on the cloud points, from the final pose: ``(k, R, t)``. Each round pairs
@@ -178,6 +206,17 @@ def cloud_similarity(
     out smaller than the symmetric one, it has slid elsewhere (a thin rocket mostly buried,
     off 9 -> 17 cm), and where it keeps fewer than ``min_kept`` of the points the outward noise
     has pushed the CAD off the cloud. Either way the symmetric fit is returned.
+
+    With ``inside_sigmas`` too, a second pass goes on from the first with the cut widened to
+    that many standard deviations of the cloud's outward noise (:func:`outward_noise`, read
+    each round off the side of the depths' peak that the bias does not reach). A fixed 2 cm
+    cut takes a noisy cloud's inner tail for bias: with 2 cm of noise it leaves out a sixth
+    of the points of an unbiased cloud, all of them inside, and grows the CAD 5 % (hard
+    synthetic seed 14's depth charge: +0.1 % symmetric, +10.7 % one-sided). The second pass starts
+    from the first, which a biased cloud has not pulled inwards. The wider cut keeps the
+    biased points that lie within it: a cloud of 1.5 cm noise with 55 % of its side 2-9 cm
+    inside comes out 0.6-2.8 % small, where the fixed cut gets it within 1.6 %; with 2 sigmas
+    an unbiased cloud of 2 cm noise comes out 1 % large, not 5 %.
     """
     cloud = np.asarray(cloud, dtype=float)
     if len(cloud) < 50:
@@ -191,15 +230,18 @@ def cloud_similarity(
     if normals_obj is None or inside_m is None:
         return symmetric
     normals = np.asarray(normals_obj, dtype=float) @ np.asarray(T_obj2world)[:3, :3].T
-    one_sided, kept = _fit_similarity(
-        tree, posed, normals, cloud, symmetric, rounds, trim, tol, inside_m
-    )
+    one_sided = symmetric
+    for cut in [(inside_m, 0.0), (inside_m, inside_sigmas)][: 2 if inside_sigmas else 1]:
+        one_sided, kept = _fit_similarity(
+            tree, posed, normals, cloud, one_sided, rounds, trim, tol, cut
+        )
     return one_sided if kept >= min_kept and one_sided[0] >= symmetric[0] else symmetric
 
 
-def _fit_similarity(tree, posed, normals, cloud, start, rounds, trim, tol, inside_m):
-    """The rounds of :func:`cloud_similarity` from ``start`` = (k, R, t); ``inside_m`` None:
-    symmetric. Returns ((k, R, t), the share of the cloud points the last round kept)."""
+def _fit_similarity(tree, posed, normals, cloud, start, rounds, trim, tol, cut):
+    """The rounds of :func:`cloud_similarity` from ``start`` = (k, R, t); ``cut`` None:
+    symmetric, else (inside_m, inside_sigmas). Returns ((k, R, t), the share of the cloud
+    points the last round kept)."""
     s, R, t = start
     keep = np.ones(len(cloud), bool)
     for _ in range(rounds):
@@ -207,9 +249,10 @@ def _fit_similarity(tree, posed, normals, cloud, start, rounds, trim, tol, insid
         back = (cloud - t) @ R / s
         d, idx = tree.query(back)
         keep = d <= np.median(d) + trim * robust_std(d)
-        if inside_m is not None:
+        if cut is not None:
             depth_out = s * np.sum((back - posed[idx]) * normals[idx], axis=1)
-            keep &= depth_out >= -inside_m
+            noise = outward_noise(depth_out[keep]) if cut[1] else 0.0
+            keep &= depth_out >= -max(cut[0], cut[1] * noise)
         a, b = posed[idx[keep]], cloud[keep]
         a_c, b_c = a - a.mean(axis=0), b - b.mean(axis=0)
         R = Rotation.align_vectors(b_c, a_c)[0].as_matrix()

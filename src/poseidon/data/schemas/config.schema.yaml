@@ -211,6 +211,7 @@ properties:
       size_correction: {type: boolean}
       size_correction_max: {type: number, exclusiveMinimum: 0}
       size_inside_m: {type: [number, 'null'], exclusiveMinimum: 0}
+      size_inside_sigmas: {type: number, minimum: 0}
       size_inside_min_diameter_m: {type: number, minimum: 0}
       size_samples: {type: integer, minimum: 100}
       seed: {type: integer}
