@@ -448,13 +448,13 @@ refine_pose:
   # within the cloud's noise, whose outward part the cut then takes for size (hard seed 4's
   # mousetrap 2.1 -> 6.3 cm; +12 % on a synthetic 9 cm rocket with 2 cm of noise).
   size_inside_m: 0.02
-  # The cut widens to this many standard deviations of the cloud's noise (read off the side
-  # of its peak that the bias does not reach) where that is wider than size_inside_m; 0: the
-  # fixed cut. A fixed 2 cm cut takes a noisy cloud's inner tail for bias and grows the CAD:
-  # +5 % on an unbiased synthetic depth charge with 2 cm of noise (+1 % with 2 sigmas),
-  # +10.7 % on hard seed 14's. A wider cut keeps more of a biased cloud's inner points (2.5
-  # sigmas: 4 % small with 1.5 cm of noise and 55 % of the side behind; 2: 0.6-2.8 %).
-  size_inside_sigmas: 2.0
+  # The one-sided fit is kept only where at least size_inside_min_tail of the cloud lies more
+  # than size_inside_tail_sigmas of its noise (read off the side of its peak that the bias
+  # does not reach) inside the CAD: without such a bias the cut takes the inner half of the
+  # noise's tail for one and grows the CAD (+10.7 % on hard seed 14's depth charge, 1.3 % of
+  # its points beyond 3 sigmas; the normal dives' biased depth charges: 5-13 %). 0: no test.
+  size_inside_tail_sigmas: 3.0
+  size_inside_min_tail: 0.03
   size_inside_min_diameter_m: 0.3
   # Random seed (CAD sampling, cloud thinning).
   seed: 0

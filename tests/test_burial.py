@@ -176,20 +176,21 @@ def test_a_cloud_behind_its_curved_side_does_not_shrink_the_cad():
 
 def test_a_noisy_unbiased_cloud_is_not_grown_by_the_cut():
     """An upright depth charge whose cloud has 2 cm of noise and no bias: the fixed 2 cm cut
-    leaves out the noise's inner tail and grows the CAD more than 3 %; widened to 2 sigmas of
-    the outward noise it keeps k within 1.5 %."""
+    leaves out the noise's inner tail and grows the CAD more than 3 %; with the tail test
+    (under 3 % of the points beyond three sigmas inside) the symmetric fit stays, within 1 %."""
     surface, normals, T, cloud = _upright_cylinder_cloud(0.22, 0.70, 0.02, 0.0, 0)
     kw = dict(normals_obj=normals, inside_m=0.02)
     assert cloud_similarity(surface, T, cloud, **kw)[0] / 1.08 - 1 > 0.03
-    adaptive = cloud_similarity(surface, T, cloud, inside_sigmas=2.0, **kw)
-    assert adaptive[0] / 1.08 - 1 == pytest.approx(0.0, abs=0.015)
+    tested = cloud_similarity(surface, T, cloud, tail_sigmas=3.0, **kw)
+    assert tested[0] / 1.08 - 1 == pytest.approx(0.0, abs=0.01)
 
 
-def test_the_widened_cut_still_leaves_out_a_cloud_behind_its_side():
-    """The 55 %-behind cloud of 0.5 cm noise: its outward noise is below the fixed cut's, so
-    the widened cut keeps k within 1.5 %, where the symmetric fit is more than 10 % small."""
+def test_the_tail_test_keeps_the_one_sided_fit_of_a_cloud_behind_its_side():
+    """The 55 %-behind cloud of 0.5 cm noise: over a tenth of its points lie beyond three
+    sigmas inside, so the one-sided fit stays, k within 1.5 %, where the symmetric fit is more
+    than 10 % small."""
     surface, normals, T, cloud = _upright_cylinder_cloud(0.22, 0.70, 0.005, 0.55, 1)
-    kw = dict(normals_obj=normals, inside_m=0.02, inside_sigmas=2.0)
+    kw = dict(normals_obj=normals, inside_m=0.02, tail_sigmas=3.0)
     assert cloud_similarity(surface, T, cloud, **kw)[0] / 1.08 - 1 == pytest.approx(0, abs=0.015)
 
 

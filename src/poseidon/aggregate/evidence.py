@@ -177,7 +177,8 @@ def cloud_similarity(
     normals_obj: np.ndarray | None = None,
     inside_m: float | None = None,
     min_kept: float = 0.5,
-    inside_sigmas: float = 0.0,
+    tail_sigmas: float = 0.0,
+    min_tail: float = 0.03,
 ) -> tuple[float, np.ndarray, np.ndarray] | None:
     """The similarity ``x -> k R x + t`` (world to world) that best puts the posed CAD
     surface samples on the cloud points, from the final pose: ``(k, R, t)``. Each round pairs
@@ -207,16 +208,13 @@ def cloud_similarity(
     off 9 -> 17 cm), and where it keeps fewer than ``min_kept`` of the points the outward noise
     has pushed the CAD off the cloud. Either way the symmetric fit is returned.
 
-    With ``inside_sigmas`` too, a second pass goes on from the first with the cut widened to
-    that many standard deviations of the cloud's outward noise (:func:`outward_noise`, read
-    each round off the side of the depths' peak that the bias does not reach). A fixed 2 cm
-    cut takes a noisy cloud's inner tail for bias: with 2 cm of noise it leaves out a sixth
-    of the points of an unbiased cloud, all of them inside, and grows the CAD 5 % (hard
-    synthetic seed 14's depth charge: +0.1 % symmetric, +10.7 % one-sided). The second pass starts
-    from the first, which a biased cloud has not pulled inwards. The wider cut keeps the
-    biased points that lie within it: a cloud of 1.5 cm noise with 55 % of its side 2-9 cm
-    inside comes out 0.6-2.8 % small, where the fixed cut gets it within 1.6 %; with 2 sigmas
-    an unbiased cloud of 2 cm noise comes out 1 % large, not 5 %.
+    With ``tail_sigmas`` too, the one-sided fit is kept only where it shows the bias it is
+    for: at least ``min_tail`` of the points more than ``tail_sigmas`` of the cloud's noise
+    inside the CAD (:func:`inner_tail`). Without a bias the cut only takes the inner half of
+    the noise's tail away and grows the CAD: 5 % on an unbiased synthetic depth charge with
+    2 cm of noise, 10.7 % on hard synthetic seed 14's (+0.1 % symmetric; 1.3 % of its points
+    beyond three sigmas, against 5-13 % on the normal dives' biased depth charges and 12-24 %
+    on a synthetic cloud with 55 % of its side 2-9 cm inside; unbiased: at most 2.2 %).
     """
     cloud = np.asarray(cloud, dtype=float)
     if len(cloud) < 50:
@@ -230,29 +228,36 @@ def cloud_similarity(
     if normals_obj is None or inside_m is None:
         return symmetric
     normals = np.asarray(normals_obj, dtype=float) @ np.asarray(T_obj2world)[:3, :3].T
-    one_sided = symmetric
-    for cut in [(inside_m, 0.0), (inside_m, inside_sigmas)][: 2 if inside_sigmas else 1]:
-        one_sided, kept = _fit_similarity(
-            tree, posed, normals, cloud, one_sided, rounds, trim, tol, cut
-        )
-    return one_sided if kept >= min_kept and one_sided[0] >= symmetric[0] else symmetric
+    one_sided, kept = _fit_similarity(
+        tree, posed, normals, cloud, symmetric, rounds, trim, tol, inside_m
+    )
+    if kept < min_kept or one_sided[0] < symmetric[0]:
+        return symmetric
+    if not tail_sigmas:
+        return one_sided
+    tail = inner_tail(tree, posed, normals, cloud, one_sided, trim, inside_m, tail_sigmas)
+    return one_sided if tail >= min_tail else symmetric
 
 
-def _fit_similarity(tree, posed, normals, cloud, start, rounds, trim, tol, cut):
-    """The rounds of :func:`cloud_similarity` from ``start`` = (k, R, t); ``cut`` None:
-    symmetric, else (inside_m, inside_sigmas). Returns ((k, R, t), the share of the cloud
-    points the last round kept)."""
+def inner_tail(tree, posed, normals, cloud, similarity, trim, inside_m, sigmas):
+    """The share of the trimmed cloud points that lie more than ``sigmas`` times the cloud's
+    noise (:func:`outward_noise`), and at least ``inside_m``, inside the CAD resized by
+    ``similarity``: the bias a one-sided fit leaves out, where noise alone puts 0.1 % (three
+    sigmas)."""
+    _, keep, depth_out = _pairs(tree, posed, normals, cloud, similarity, trim)
+    depth = depth_out[keep]
+    return float(np.mean(depth < -max(inside_m, sigmas * outward_noise(depth))))
+
+
+def _fit_similarity(tree, posed, normals, cloud, start, rounds, trim, tol, inside_m):
+    """The rounds of :func:`cloud_similarity` from ``start`` = (k, R, t); ``inside_m`` None:
+    symmetric. Returns ((k, R, t), the share of the cloud points the last round kept)."""
     s, R, t = start
     keep = np.ones(len(cloud), bool)
     for _ in range(rounds):
-        # the cloud taken back through the similarity meets the posed CAD's fixed tree
-        back = (cloud - t) @ R / s
-        d, idx = tree.query(back)
-        keep = d <= np.median(d) + trim * robust_std(d)
-        if cut is not None:
-            depth_out = s * np.sum((back - posed[idx]) * normals[idx], axis=1)
-            noise = outward_noise(depth_out[keep]) if cut[1] else 0.0
-            keep &= depth_out >= -max(cut[0], cut[1] * noise)
+        idx, keep, depth_out = _pairs(tree, posed, normals, cloud, (s, R, t), trim)
+        if inside_m is not None:
+            keep &= depth_out >= -inside_m
         a, b = posed[idx[keep]], cloud[keep]
         a_c, b_c = a - a.mean(axis=0), b - b.mean(axis=0)
         R = Rotation.align_vectors(b_c, a_c)[0].as_matrix()
@@ -263,6 +268,19 @@ def _fit_similarity(tree, posed, normals, cloud, start, rounds, trim, tol, cut):
         if done:
             break
     return (s, R, t), float(keep.mean())
+
+
+def _pairs(tree, posed, normals, cloud, similarity, trim):
+    """Each cloud point's nearest posed sample under ``similarity`` = (k, R, t): (its index,
+    whether the trim keeps the pair, how far the point lies outside the resized CAD along the
+    sample's normal; None without ``normals``)."""
+    s, R, t = similarity
+    # the cloud taken back through the similarity meets the posed CAD's fixed tree
+    back = (cloud - t) @ R / s
+    d, idx = tree.query(back)
+    keep = d <= np.median(d) + trim * robust_std(d)
+    depth_out = None if normals is None else s * np.sum((back - posed[idx]) * normals[idx], axis=1)
+    return idx, keep, depth_out
 
 
 def upright_slenderness(verts_obj: np.ndarray, T_obj2floor: np.ndarray) -> dict:
