@@ -210,7 +210,7 @@ def cloud_similarity(
 
     With ``tail_sigmas`` too, the one-sided fit is kept only where it shows the bias it is
     for: at least ``min_tail`` of the points more than ``tail_sigmas`` of the cloud's noise
-    inside the CAD (:func:`inner_tail`). Without a bias the cut only takes the inner half of
+    inside the CAD (:func:`_inner_tail`). Without a bias the cut only takes the inner half of
     the noise's tail away and grows the CAD: 5 % on an unbiased synthetic depth charge with
     2 cm of noise, 10.7 % on hard synthetic seed 14's (+0.1 % symmetric; 1.3 % of its points
     beyond three sigmas, against 5-13 % on the normal dives' biased depth charges and 12-24 %
@@ -235,11 +235,11 @@ def cloud_similarity(
         return symmetric
     if not tail_sigmas:
         return one_sided
-    tail = inner_tail(tree, posed, normals, cloud, one_sided, trim, inside_m, tail_sigmas)
+    tail = _inner_tail(tree, posed, normals, cloud, one_sided, trim, inside_m, tail_sigmas)
     return one_sided if tail >= min_tail else symmetric
 
 
-def inner_tail(tree, posed, normals, cloud, similarity, trim, inside_m, sigmas):
+def _inner_tail(tree, posed, normals, cloud, similarity, trim, inside_m, sigmas):
     """The share of the trimmed cloud points that lie more than ``sigmas`` times the cloud's
     noise (:func:`outward_noise`), and at least ``inside_m``, inside the CAD resized by
     ``similarity``: the bias a one-sided fit leaves out, where noise alone puts 0.1 % (three
