@@ -177,12 +177,16 @@ def test_a_cloud_behind_its_curved_side_does_not_shrink_the_cad():
 def test_a_noisy_unbiased_cloud_is_not_grown_by_the_cut():
     """An upright depth charge whose cloud has 2 cm of noise and no bias: the fixed 2 cm cut
     leaves out the noise's inner tail and grows the CAD more than 3 %; with the tail test
-    (under 3 % of the points beyond three sigmas inside) the symmetric fit stays, within 1 %."""
+    (under 3 % of the points beyond three sigmas inside) the symmetric fit stays, within 1 %,
+    and the report says so, with the one-sided ratio it turned down."""
     surface, normals, T, cloud = _upright_cylinder_cloud(0.22, 0.70, 0.02, 0.0, 0)
     kw = dict(normals_obj=normals, inside_m=0.02)
     assert cloud_similarity(surface, T, cloud, **kw)[0] / 1.08 - 1 > 0.03
-    tested = cloud_similarity(surface, T, cloud, tail_sigmas=3.0, **kw)
+    report = {}
+    tested = cloud_similarity(surface, T, cloud, tail_sigmas=3.0, report=report, **kw)
     assert tested[0] / 1.08 - 1 == pytest.approx(0.0, abs=0.01)
+    assert report["fit"] == "symmetric" and report["inner_tail"] < 0.03
+    assert report["one_sided_ratio"] / 1.08 - 1 > 0.03
 
 
 def test_the_tail_test_keeps_the_one_sided_fit_of_a_cloud_behind_its_side():
@@ -191,7 +195,11 @@ def test_the_tail_test_keeps_the_one_sided_fit_of_a_cloud_behind_its_side():
     than 10 % small."""
     surface, normals, T, cloud = _upright_cylinder_cloud(0.22, 0.70, 0.005, 0.55, 1)
     kw = dict(normals_obj=normals, inside_m=0.02, tail_sigmas=3.0)
-    assert cloud_similarity(surface, T, cloud, **kw)[0] / 1.08 - 1 == pytest.approx(0, abs=0.015)
+    report = {}
+    fitted = cloud_similarity(surface, T, cloud, report=report, **kw)
+    assert fitted[0] / 1.08 - 1 == pytest.approx(0, abs=0.015)
+    assert report["fit"] == "one_sided" and report["inner_tail"] > 0.10
+    assert report["symmetric_ratio"] / 1.08 - 1 < -0.10
 
 
 def test_outward_noise_is_read_from_the_peak_of_a_biased_sample():
@@ -217,10 +225,15 @@ def test_the_symmetric_fit_stays_where_the_cut_keeps_too_few_points():
     assert kept_all[0] == symmetric[0]
 
 
-@pytest.mark.parametrize(("min_diameter", "expected"), [(0.3, 0.0), (0.5, -0.13)])
-def test_the_one_sided_size_fit_is_for_models_at_least_so_wide(tmp_path, min_diameter, expected):
+@pytest.mark.parametrize(
+    ("min_diameter", "expected", "fit"), [(0.3, 0.0, "one_sided"), (0.5, -0.13, "symmetric")]
+)
+def test_the_one_sided_size_fit_is_for_models_at_least_so_wide(
+    tmp_path, min_diameter, expected, fit
+):
     """refine_pose's sizing of that depth charge (a 0.44 m wide CAD): one-sided with
-    ``size_inside_min_diameter_m`` 0.3 (k within 1.5 %), symmetric with 0.5 (13 % small)."""
+    ``size_inside_min_diameter_m`` 0.3 (k within 1.5 %), symmetric with 0.5 (13 % small);
+    pose.json's ``size_correction.fit`` names the fit used."""
     from poseidon.aggregate.refine_pose import default_conf, sizing
     from poseidon.inputs.cad import CadModel
 
@@ -231,6 +244,8 @@ def test_the_one_sided_size_fit_is_for_models_at_least_so_wide(tmp_path, min_dia
     conf = {**default_conf, "coat_m": 0.0, "size_inside_min_diameter_m": min_diameter}
     sized = sizing(T, cad, cloud, True, conf)
     assert sized["ratio"] / 1.08 - 1 == pytest.approx(expected, abs=0.015)
+    assert sized["fit"]["fit"] == fit
+    assert (fit == "symmetric") == ("size_inside_min_diameter_m" in sized["fit"]["why"])
 
 
 @pytest.mark.parametrize(("radius", "height"), [(0.38, 1.07), (0.09, 0.99)])

@@ -23,6 +23,9 @@ def test_small_object_end_to_end_burial_error(integration):
     assert abs(burial["burial_depth_m"] - gt["burial_depth_m"]) < 0.08
     metrics = json.loads((obj / "metrics.json").read_text())
     assert metrics["multiview"]["ar_mssd"] > 0.3
+    fit = json.loads((obj / "pose.json").read_text())["size_correction"]["fit"]
+    assert fit["fit"] in ("symmetric", "one_sided") and fit["why"]
+    assert burial["size_correction"]["fit"] == fit["fit"]
     table = (out / "itest" / "burial.csv").read_text()
     assert obj.name in table and ",ok," in table
 

@@ -133,6 +133,7 @@ def run(
         result.update(measures)
         sizing = {k: sized.get(k) for k in ("applied", "ratio")}
         sizing["reason"] = sized.get("reason", "pose.json has no size correction")
+        sizing["fit"] = (sized.get("fit") or {}).get("fit")
         sizing["burial_depth_rigid_m"] = rigid_depth
         bare, _ = trimesh.sample.sample_surface(mesh, 3000, seed=conf["seed"])
         shown = load_masks(masks, masks_dir, scaled["frames"])

@@ -179,6 +179,7 @@ def cloud_similarity(
     min_kept: float = 0.5,
     tail_sigmas: float = 0.0,
     min_tail: float = 0.03,
+    report: dict | None = None,
 ) -> tuple[float, np.ndarray, np.ndarray] | None:
     """The similarity ``x -> k R x + t`` (world to world) that best puts the posed CAD
     surface samples on the cloud points, from the final pose: ``(k, R, t)``. Each round pairs
@@ -215,9 +216,16 @@ def cloud_similarity(
     2 cm of noise, 10.7 % on hard synthetic seed 14's (+0.1 % symmetric; 1.3 % of its points
     beyond three sigmas, against 5-13 % on the normal dives' biased depth charges and 12-24 %
     on a synthetic cloud with 55 % of its side 2-9 cm inside; unbiased: at most 2.2 %).
+
+    ``report``, where given, is filled with which fit was returned and why: ``fit``
+    (``"symmetric"``, ``"one_sided"`` or None under 50 points), ``why``, and as far as they
+    were computed ``symmetric_ratio``, ``one_sided_ratio``, ``kept_fraction`` (the share of
+    the points the one-sided fit kept) and ``inner_tail`` (:func:`_inner_tail`).
     """
+    report = {} if report is None else report
     cloud = np.asarray(cloud, dtype=float)
     if len(cloud) < 50:
+        report.update(fit=None, why=f"{len(cloud)} cloud points, under 50")
         return None
     if len(cloud) > max_points:
         cloud = cloud[np.random.default_rng(seed).choice(len(cloud), max_points, replace=False)]
@@ -225,18 +233,32 @@ def cloud_similarity(
     tree = cKDTree(posed)
     start = (1.0, np.eye(3), np.zeros(3))
     symmetric, _ = _fit_similarity(tree, posed, None, cloud, start, rounds, trim, tol, None)
+    report.update(fit="symmetric", symmetric_ratio=symmetric[0])
     if normals_obj is None or inside_m is None:
+        report["why"] = "one-sided fit not asked for"
         return symmetric
     normals = np.asarray(normals_obj, dtype=float) @ np.asarray(T_obj2world)[:3, :3].T
     one_sided, kept = _fit_similarity(
         tree, posed, normals, cloud, symmetric, rounds, trim, tol, inside_m
     )
-    if kept < min_kept or one_sided[0] < symmetric[0]:
+    report.update(one_sided_ratio=one_sided[0], kept_fraction=kept)
+    if kept < min_kept:
+        report["why"] = f"the one-sided fit kept {kept:.2f} of the points, under {min_kept}"
         return symmetric
-    if not tail_sigmas:
-        return one_sided
-    tail = _inner_tail(tree, posed, normals, cloud, one_sided, trim, inside_m, tail_sigmas)
-    return one_sided if tail >= min_tail else symmetric
+    if one_sided[0] < symmetric[0]:
+        report["why"] = "the one-sided fit came out smaller than the symmetric one"
+        return symmetric
+    if tail_sigmas:
+        tail = _inner_tail(tree, posed, normals, cloud, one_sided, trim, inside_m, tail_sigmas)
+        report["inner_tail"] = tail
+        if tail < min_tail:
+            report["why"] = (
+                f"{tail:.3f} of the points beyond {tail_sigmas:g} noise sigmas inside the "
+                f"CAD, under {min_tail}: no stereo bias to leave out"
+            )
+            return symmetric
+    report.update(fit="one_sided", why=f"points more than {inside_m} m inside the CAD left out")
+    return one_sided
 
 
 def _inner_tail(tree, posed, normals, cloud, similarity, trim, inside_m, sigmas):

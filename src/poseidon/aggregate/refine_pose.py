@@ -157,11 +157,13 @@ def mode_vetoed(silhouettes: dict | None, ratio: float) -> bool:
     return silhouettes["switched"] < ratio * silhouettes["voted"]
 
 
-def size_correction(similarity, refined: bool, conf: dict) -> dict:
+def size_correction(similarity, refined: bool, conf: dict, fit: dict | None = None) -> dict:
     """Whether the final poses are those of the CAD resized to the cloud (:func:`sized_in`):
     only after ICP (a monocular pose is not on the cloud, so the similarity would have to
     find it first), with the correction switched on, and for a size ratio within
-    ``size_correction_max`` of 1 (beyond it the similarity has left the object)."""
+    ``size_correction_max`` of 1 (beyond it the similarity has left the object). ``fit``:
+    which similarity it is and why (the ``report`` of :func:`cloud_similarity`), kept as
+    such."""
     k = None if similarity is None else similarity[0]
     if not conf["size_correction"]:
         reason = "switched off (refine_pose.size_correction)"
@@ -174,6 +176,7 @@ def size_correction(similarity, refined: bool, conf: dict) -> dict:
     else:
         reason = None
     out = {"applied": reason is None, "ratio": k, "reason": reason, "R": None, "t": None}
+    out["fit"] = fit
     if similarity is not None:
         out.update(R=similarity[1], t=similarity[2])
     return out
@@ -191,6 +194,7 @@ def sizing(T_obj2world: np.ndarray, cad: CadModel, cloud: np.ndarray, refined: b
     ``cloud``: the scaled object cloud."""
     similarity = None
     one_sided = cad.diameter_m >= conf["size_inside_min_diameter_m"]
+    fit = {"fit": None, "why": "no object-cloud points"}
     if len(cloud):
         mesh = cad.load_mesh(conf["coat_m"])
         surface, faces = trimesh.sample.sample_surface(
@@ -205,8 +209,14 @@ def sizing(T_obj2world: np.ndarray, cad: CadModel, cloud: np.ndarray, refined: b
             inside_m=conf["size_inside_m"] if one_sided else None,
             tail_sigmas=conf["size_inside_tail_sigmas"],
             min_tail=conf["size_inside_min_tail"],
+            report=fit,
         )
-    return size_correction(similarity, refined, conf)
+        if not one_sided and similarity is not None:
+            fit["why"] = (
+                f"CAD {cad.diameter_m:.2f} m wide, under size_inside_min_diameter_m "
+                f"({conf['size_inside_min_diameter_m']} m): symmetric fit only"
+            )
+    return size_correction(similarity, refined, conf, fit)
 
 
 def _icp(
