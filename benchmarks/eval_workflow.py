@@ -179,6 +179,25 @@ def scale_error(res: Path, dive_obj: Path) -> float | None:
     return float(sc["s"] / align_cameras(T_est, T_true)[0] - 1.0)
 
 
+def size_figures(res: Path, scale_err: float | None) -> dict:
+    """pose.json's size correction: its ratio, which fit it is (symmetric or one-sided), its
+    error against the scale's (``size_err``: ``ratio / (1 + scale_err) - 1``), and the scale's
+    error left in the final poses (``final_scale_err``: ``(1 + scale_err) / ratio - 1`` where
+    the correction is applied, else ``scale_err``)."""
+    sized = read_json(res / "pose.json").get("size_correction") or {}
+    k, applied = sized.get("ratio"), bool(sized.get("applied"))
+    out = {
+        "size_ratio": k,
+        "size_fit": (sized.get("fit") or {}).get("fit"),
+        "size_applied": applied,
+    }
+    if k is not None and scale_err is not None:
+        out["size_err"] = k / (1.0 + scale_err) - 1.0
+    if scale_err is not None:
+        out["final_scale_err"] = (1.0 + scale_err) / k - 1.0 if applied else scale_err
+    return out
+
+
 def trust_figures(burial: dict, metrics: dict, prefix: str = "") -> dict:
     """The predicted error, the flag, and whether the depth interval holds the true depth."""
     interval = burial.get("burial_depth_interval_m")
@@ -230,6 +249,8 @@ def score_object(args, dive: Path, spec, registry, conf) -> dict:
         row["registered"] = registered / n_images
     if (res / "scale.json").exists():
         row["scale_err"] = scale_error(res, dive_obj)
+    if (res / "pose.json").exists():
+        row.update(size_figures(res, row.get("scale_err")))
     if (res / "metrics.json").exists():
         metrics = read_json(res / "metrics.json")
         row.update(burial_figures(metrics))
@@ -338,6 +359,8 @@ def report(rows: list[dict]) -> dict:
         "true_scale_mean_ar_mssd_final": mean(ok, "true_scale_ar_mssd"),
         "median_abs_scale_err": median_abs(rows, "scale_err", 50),
         "p90_abs_scale_err": median_abs(rows, "scale_err", 90),
+        "median_abs_final_scale_err": median_abs(rows, "final_scale_err", 50),
+        "p90_abs_final_scale_err": median_abs(rows, "final_scale_err", 90),
         **trust_report(ok),
         **trust_report(ok, "noicp_"),
     }
