@@ -448,12 +448,6 @@ refine_pose:
   # within the cloud's noise, whose outward part the cut then takes for size (hard seed 4's
   # mousetrap 2.1 -> 6.3 cm; +12 % on a synthetic 9 cm rocket with 2 cm of noise).
   size_inside_m: 0.02
-  # On a clean cloud the cut is this many times the cloud's noise about the symmetric fit,
-  # where that is less than size_inside_m (0: always size_inside_m): points 1-2 cm behind
-  # the surface are bias there too (normal seed 20's upright drum, its lid alone
-  # reconstructed 2-4 cm low, 0.7 cm of noise: -5.3 % at 2 cm, -3.4 % at 1.5 sigmas). It
-  # never widens the cut (two sigmas of a noisier cloud kept its bias: -1.5 -> -6.6 %).
-  size_inside_sigmas: 1.5
   # The one-sided fit is kept only where at least size_inside_min_tail of the cloud lies more
   # than size_inside_tail_sigmas of its noise (read off the side of its peak that the bias
   # does not reach) inside the CAD: without such a bias the cut takes the inner half of the

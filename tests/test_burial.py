@@ -140,12 +140,12 @@ def test_a_crust_shows_as_size_unless_the_cad_is_grown_by_it():
     assert cloud_similarity(grown, T, cloud)[0] == pytest.approx(1.0, abs=0.006)
 
 
-def _upright_cylinder_cloud(radius, height, noise, behind, seed, k=1.08, push=(0.02, 0.09)):
+def _upright_cylinder_cloud(radius, height, noise, behind, seed, k=1.08):
     """A cylinder standing 0.1 m deep in the floor, seen from five cameras along an arc 2.5 m
     off and 1.8 m up, in a world ``k`` times too large; ``behind`` of its side's points lie
-    ``push`` (2-9 cm) inside it (towards its axis), as stereo put half of an upright depth
-    charge's cloud on the synthetic dives. Returns (the CAD's samples, their normals, the
-    scaled pose, the scaled cloud)."""
+    2-9 cm inside it (towards its axis), as stereo put half of an upright depth charge's
+    cloud on the synthetic dives. Returns (the CAD's samples, their normals, the scaled
+    pose, the scaled cloud)."""
     rng = np.random.default_rng(seed)
     mesh = trimesh.creation.cylinder(radius=radius, height=height, sections=64)
     T = make_T(np.eye(3), [0.0, 0.0, height / 2 - 0.1])
@@ -158,7 +158,7 @@ def _upright_cylinder_cloud(radius, height, noise, behind, seed, k=1.08, push=(0
     seen &= P[:, 2] > 0
     P, N = P[seen], N[seen]
     pushed = (np.abs(N[:, 2]) < 0.5) & (rng.random(len(P)) < behind)
-    P = P - (pushed * rng.uniform(*push, len(P)))[:, None] * N * [1, 1, 0]
+    P = P - (pushed * rng.uniform(0.02, 0.09, len(P)))[:, None] * N * [1, 1, 0]
     P = P + rng.normal(scale=noise, size=P.shape)
     surface, sampled = trimesh.sample.sample_surface(mesh, 20000, seed=1)
     return surface, mesh.face_normals[sampled], make_T(np.eye(3), k * T[:3, 3]), k * P
@@ -200,25 +200,6 @@ def test_the_tail_test_keeps_the_one_sided_fit_of_a_cloud_behind_its_side():
     assert fitted[0] / 1.08 - 1 == pytest.approx(0, abs=0.015)
     assert report["fit"] == "one_sided" and report["inner_tail"] > 0.10
     assert report["symmetric_ratio"] / 1.08 - 1 < -0.10
-
-
-def test_a_clean_cloud_just_behind_its_side_is_cut_at_its_noise():
-    """An upright depth charge with 0.5 cm of noise, half of its side 1-4 cm inside: the
-    tail test keeps the one-sided fit, whose fixed 2 cm cut keeps the bias within 2 cm and
-    leaves the CAD more than 1.5 % small (2.1-2.8 % over six seeds); going on with a cut at
-    1.5 noise sigmas (about 0.75 cm) brings k within 0.6 % (0.5 %), and the report gives
-    that cut."""
-    surface, normals, T, cloud = _upright_cylinder_cloud(
-        0.22, 0.70, 0.005, 0.5, 1, push=(0.01, 0.04)
-    )
-    kw = dict(normals_obj=normals, inside_m=0.02, tail_sigmas=3.0)
-    fixed = {}
-    assert cloud_similarity(surface, T, cloud, report=fixed, **kw)[0] / 1.08 - 1 < -0.015
-    assert fixed["fit"] == "one_sided"
-    report = {}
-    tight = cloud_similarity(surface, T, cloud, inside_sigmas=1.5, report=report, **kw)
-    assert tight[0] / 1.08 - 1 == pytest.approx(0.0, abs=0.006)
-    assert report["inside_cut_m"] == pytest.approx(0.0075, rel=0.3)
 
 
 def test_outward_noise_is_read_from_the_peak_of_a_biased_sample():

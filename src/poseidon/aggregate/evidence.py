@@ -179,7 +179,6 @@ def cloud_similarity(
     min_kept: float = 0.5,
     tail_sigmas: float = 0.0,
     min_tail: float = 0.03,
-    inside_sigmas: float = 0.0,
     report: dict | None = None,
 ) -> tuple[float, np.ndarray, np.ndarray] | None:
     """The similarity ``x -> k R x + t`` (world to world) that best puts the posed CAD
@@ -218,21 +217,10 @@ def cloud_similarity(
     beyond three sigmas, against 5-13 % on the normal dives' biased depth charges and 12-24 %
     on a synthetic cloud with 55 % of its side 2-9 cm inside; unbiased: at most 2.2 %).
 
-    With ``inside_sigmas``, a one-sided fit that passed those tests goes on with a cut of
-    ``inside_sigmas`` times the cloud's noise about it (:func:`outward_noise`) where that is
-    less than ``inside_m`` and keeps at least ``min_kept`` of the points (cut about the
-    symmetric fit, still off the surface, it kept too few; tried before the tail test, it grew
-    a CAD whose cloud the test turns down, hard seed 14's, +0.1 -> +36 %): on a clean
-    cloud, points 1-2 cm behind the surface are bias too, and a fixed cut keeps them (an
-    upright drum whose lid alone was reconstructed, 2-4 cm low and 0.7 cm of noise: 5 % small
-    at 2 cm, 4 % at 1.5 noise sigmas). It never widens the cut: a cut at two sigmas of a
-    noisier cloud kept the bias of the synthetic depth charges (-1.5 -> -6.6 %).
-
     ``report``, where given, is filled with which fit was returned and why: ``fit``
     (``"symmetric"``, ``"one_sided"`` or None under 50 points), ``why``, and as far as they
     were computed ``symmetric_ratio``, ``one_sided_ratio``, ``kept_fraction`` (the share of
-    the points the one-sided fit kept), ``inside_cut_m`` (the cut used) and ``inner_tail``
-    (:func:`_inner_tail`).
+    the points the one-sided fit kept) and ``inner_tail`` (:func:`_inner_tail`).
     """
     report = {} if report is None else report
     cloud = np.asarray(cloud, dtype=float)
@@ -253,7 +241,7 @@ def cloud_similarity(
     one_sided, kept = _fit_similarity(
         tree, posed, normals, cloud, symmetric, rounds, trim, tol, inside_m
     )
-    report.update(one_sided_ratio=one_sided[0], kept_fraction=kept, inside_cut_m=inside_m)
+    report.update(one_sided_ratio=one_sided[0], kept_fraction=kept)
     if kept < min_kept:
         report["why"] = f"the one-sided fit kept {kept:.2f} of the points, under {min_kept}"
         return symmetric
@@ -269,17 +257,7 @@ def cloud_similarity(
                 f"CAD, under {min_tail}: no stereo bias to leave out"
             )
             return symmetric
-    if inside_sigmas:
-        _, keep, depth_out = _pairs(tree, posed, normals, cloud, one_sided, trim)
-        cut = inside_sigmas * outward_noise(depth_out[keep])
-        if cut < inside_m:
-            tight, kept = _fit_similarity(
-                tree, posed, normals, cloud, one_sided, rounds, trim, tol, cut
-            )
-            if kept >= min_kept:
-                one_sided, inside_m = tight, cut
-                report.update(one_sided_ratio=tight[0], kept_fraction=kept, inside_cut_m=cut)
-    report.update(fit="one_sided", why=f"points more than {inside_m:.4f} m inside the CAD left out")
+    report.update(fit="one_sided", why=f"points more than {inside_m} m inside the CAD left out")
     return one_sided
 
 

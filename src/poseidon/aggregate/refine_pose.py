@@ -53,7 +53,6 @@ default_conf = {
     "size_correction_max": 0.5,
     "size_samples": 20000,
     "size_inside_m": 0.02,
-    "size_inside_sigmas": 1.5,
     "size_inside_tail_sigmas": 3.0,
     "size_inside_min_tail": 0.03,
     "size_inside_min_diameter_m": 0.3,
@@ -190,9 +189,8 @@ def sizing(T_obj2world: np.ndarray, cad: CadModel, cloud: np.ndarray, refined: b
     the object's, not the scale's: against the bare CAD, the encrusted objects of the
     synthetic dives showed 1-7 % larger than at their true scale. For models at least
     ``size_inside_min_diameter_m`` wide the fit then leaves out the cloud points more than
-    ``size_inside_m`` (or ``size_inside_sigmas`` of the cloud's noise, where less) inside the
-    CAD, where at least ``size_inside_min_tail`` of them lie beyond ``size_inside_tail_sigmas``
-    of the cloud's noise (:func:`cloud_similarity`).
+    ``size_inside_m`` inside the CAD, where at least ``size_inside_min_tail`` of them lie
+    beyond ``size_inside_tail_sigmas`` of the cloud's noise (:func:`cloud_similarity`).
     ``cloud``: the scaled object cloud."""
     similarity = None
     one_sided = cad.diameter_m >= conf["size_inside_min_diameter_m"]
@@ -211,7 +209,6 @@ def sizing(T_obj2world: np.ndarray, cad: CadModel, cloud: np.ndarray, refined: b
             inside_m=conf["size_inside_m"] if one_sided else None,
             tail_sigmas=conf["size_inside_tail_sigmas"],
             min_tail=conf["size_inside_min_tail"],
-            inside_sigmas=conf["size_inside_sigmas"],
             report=fit,
         )
         if not one_sided and similarity is not None:

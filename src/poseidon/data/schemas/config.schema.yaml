@@ -211,7 +211,6 @@ properties:
       size_correction: {type: boolean}
       size_correction_max: {type: number, exclusiveMinimum: 0}
       size_inside_m: {type: [number, 'null'], exclusiveMinimum: 0}
-      size_inside_sigmas: {type: number, minimum: 0}
       size_inside_tail_sigmas: {type: number, minimum: 0}
       size_inside_min_tail: {type: number, minimum: 0, maximum: 1}
       size_inside_min_diameter_m: {type: number, minimum: 0}
