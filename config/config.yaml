@@ -414,6 +414,21 @@ refine_pose:
   # 0.67 of its IoU (0.602 -> 0.406); the other six switches kept 0.92-1.12 (the sample
   # dive's 0.92). 0: the masks never veto.
   icp_mode_iou_ratio: 0.8
+  # ICP matches the cloud to the CAD, so CAD surface standing in water the cameras saw empty
+  # costs it nothing: a rocket nose down slid up its own length (normal synthetic seed 15,
+  # 37 cm off at the true scale) or turned end for end and slid until its slim tube met the
+  # cloud's (hard seed 11, 18 cm off, fitting the cloud better than the truth does). ICP is
+  # run again from the averaged pose shifted by basin_shifts of the model's length along its
+  # long axis both ways, each also turned end for end where that is no symmetry, with the CAD
+  # at the object's size in the cloud; each result is scored by ICP's cost plus the same
+  # capped cost of the CAD samples above the floor that face a camera to the nearest object or
+  # floor point (at most basin_floor_points floor points). Where the best start's score is
+  # below 1 - basin_margin times the averaged pose's own, its result is the pose (the
+  # hypotheses move with it). false: no search.
+  basin_search: true
+  basin_shifts: [0.25, 0.5]
+  basin_margin: 0.2
+  basin_floor_points: 20000
   # RANSAC inlier threshold of the rotation averaging (rad).
   rotation_threshold_rad: 0.2
   # Weigh each hypothesis' vote in the rotation averaging by its rank in its frame,

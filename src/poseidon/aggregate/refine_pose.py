@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from poseidon.aggregate import basins
 from poseidon.aggregate.evidence import cloud_similarity
 from poseidon.aggregate.floor import FLOOR_CONF, fit_floor
 from poseidon.aggregate.icp import refine_poses
@@ -46,6 +47,10 @@ default_conf = {
     "icp_mode_margin": 0.15,
     "icp_mode_min": 2,
     "icp_mode_iou_ratio": 0.8,
+    "basin_search": True,
+    "basin_shifts": [0.25, 0.5],
+    "basin_margin": 0.2,
+    "basin_floor_points": 20000,
     "rotation_threshold_rad": 0.2,
     "rank_votes": True,
     "coat_m": 0.015,
@@ -219,6 +224,35 @@ def sizing(T_obj2world: np.ndarray, cad: CadModel, cloud: np.ndarray, refined: b
     return size_correction(similarity, refined, conf, fit)
 
 
+def basin_search(
+    T_obj2world: np.ndarray,
+    cad: CadModel,
+    cloud: np.ndarray,
+    size: float,
+    scaled_dir: Path,
+    cams: dict,
+    conf: dict,
+    floor_conf: dict = FLOOR_CONF,
+) -> dict:
+    """:func:`poseidon.aggregate.basins.search` from the averaged pose, at the object's
+    ``size`` in the cloud, against the floor plane fitted as for :func:`mode_silhouettes`
+    to at most ``basin_floor_points`` floor points (``cams``: the scaled cameras.json);
+    ``{"switched": False, "reason"}`` where there is no floor (nothing then says which CAD
+    surface the cameras should have seen)."""
+    floor_points = read_points(Path(scaled_dir) / "cloud_floor.ply")
+    near = _downsample(floor_points, conf["basin_floor_points"], conf["seed"])
+    floor = fit_floor(near, T_obj2world[:3, 3], cams["frames"], floor_conf)
+    if isinstance(floor, str):
+        return {"switched": False, "reason": floor}
+    cloud = _downsample(cloud, conf["icp_max_points"], conf["seed"])
+    mesh = cad.load_mesh(conf["coat_m"])
+    samples, faces = trimesh.sample.sample_surface(mesh, conf["icp_samples"], seed=conf["seed"])
+    return basins.search(
+        T_obj2world, samples, mesh.face_normals[faces], cad.load_mesh().vertices,
+        cad.symmetry_transforms(), cloud, floor.near, floor.centres, floor.plane, size, conf,
+    )  # fmt: skip
+
+
 def _icp(
     poses: np.ndarray, R_ref: np.ndarray, cad: CadModel, cloud: np.ndarray, conf: dict, result: dict
 ):
@@ -288,7 +322,7 @@ def run(
         votes = rank_votes(sc["inliers"]) if conf["rank_votes"] else None
         thr = conf["rotation_threshold_rad"]
         T_mono, fit, _ = average_poses(mono, cad.symmetries, thr, votes)
-        used = np.ones(len(mono), bool)
+        used, sized = np.ones(len(mono), bool), None
         cloud = read_points(scaled_dir / "cloud_object.ply")
         refined = _icp(mono, T_mono[:3, :3], cad, cloud, conf, result) if conf["icp"] else None
         T_obj2world, candidates = T_mono, mono
@@ -318,6 +352,15 @@ def run(
                     used, T_obj2world, fit = mode, T_switched, fit_switched
             result["icp_mode_switched"] = mode is not None and not result["icp_mode_vetoed"]
             candidates = refined.poses
+            if conf["basin_search"]:
+                sized = sizing(T_obj2world, cad, cloud, True, conf)
+                size = sized["ratio"] if sized["applied"] else 1.0
+                search = basin_search(T_obj2world, cad, cloud, size, scaled_dir, cams, conf)
+                result["basin_search"] = search
+                T_new = search.pop("T_obj2world", None)
+                if T_new is not None:
+                    candidates = (T_new @ invert(T_obj2world))[None] @ candidates
+                    T_obj2world, sized = T_new, None
             result.update(
                 {
                     "icp_kept": int(used.sum()),
@@ -332,7 +375,8 @@ def run(
         aligned = align_poses(candidates, T_obj2world[:3, :3], cad.symmetries)
         aligned_mono = align_poses(mono, T_obj2world[:3, :3], cad.symmetries)
         t_mean = T_obj2world[:3, 3]
-        sized = sizing(T_obj2world, cad, cloud, refined is not None, conf)
+        if sized is None:
+            sized = sizing(T_obj2world, cad, cloud, refined is not None, conf)
 
         def in_camera(T_cam2world):
             T_cam2world = np.asarray(T_cam2world)

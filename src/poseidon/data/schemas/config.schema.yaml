@@ -205,6 +205,12 @@ properties:
       icp_mode_margin: {type: number, minimum: 0, maximum: 1}
       icp_mode_min: {type: integer, minimum: 1}
       icp_mode_iou_ratio: {type: number, minimum: 0}
+      basin_search: {type: boolean}
+      basin_shifts:
+        type: array
+        items: {type: number, exclusiveMinimum: 0, maximum: 1}
+      basin_margin: {type: number, minimum: 0, maximum: 1}
+      basin_floor_points: {type: integer, minimum: 100}
       rotation_threshold_rad: {type: number, exclusiveMinimum: 0}
       rank_votes: {type: boolean}
       coat_m: {type: number, minimum: 0, maximum: 0.2}
