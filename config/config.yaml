@@ -424,7 +424,10 @@ refine_pose:
   # capped cost of the CAD samples above the floor that face a camera to the nearest object or
   # floor point (at most basin_floor_points floor points). Where the best start's score is
   # below 1 - basin_margin times the averaged pose's own, its result is the pose (the
-  # hypotheses move with it). false: no search.
+  # hypotheses move with it). Not made where the size correction is refused (the CAD at
+  # another size than the object's fits no basin). On the 69 objects of normal 0-24 and hard
+  # 5-14 right poses kept at least 0.87 of their own score; the six switched ones had 0.32-0.76.
+  # false: no search.
   basin_search: true
   basin_shifts: [0.25, 0.5]
   basin_margin: 0.2

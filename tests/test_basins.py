@@ -142,3 +142,25 @@ def test_search_leaves_the_right_pose_alone(scene):
     assert not out["switched"] and out["T_obj2world"] is None
     assert len(out["tried"]) == 10  # 5 shifts, each both ways up
     assert out["best_cost"] >= 0.9 * out["current_cost"]
+
+
+@pytest.mark.parametrize("cad_name, starts", [("barrel", 5), ("mousetrap", 10)])
+def test_refine_pose_searches_at_the_clouds_size_and_keeps_a_right_pose(tmp_path, cad_name, starts):
+    """Through refine_pose: the hand-made object's right pose is searched around (the drum's
+    end-for-end turn is a symmetry, so only its five shifts) and kept, its depth right; with
+    the size correction off the object's size in the cloud is unknown and nothing is tried."""
+    from poseidon.aggregate import refine_pose
+    from poseidon.core.io import read_json
+    from survey_scene import REFINE, object_results
+
+    p = object_results(tmp_path / cad_name, cad_name=cad_name, depth=0.2)
+    search = read_json(p["pose"])["basin_search"]
+    assert not search["switched"] and len(search["tried"]) == starts
+    assert abs(read_json(p["burial"])["burial_depth_m"] - 0.2) < 0.01
+    refine_pose.run(
+        hypotheses=p["hypotheses"], scale=p["scale"], scaled=p["scaled"],
+        pose=tmp_path / "pose.json", cad=p["cad"], conf={**REFINE, "size_correction": False},
+    )  # fmt: skip
+    search = read_json(tmp_path / "pose.json")["basin_search"]
+    assert not search["switched"] and "no size in the cloud" in search["reason"]
+    assert "tried" not in search

@@ -235,8 +235,11 @@ def basin_search(
     floor_conf: dict = FLOOR_CONF,
 ) -> dict:
     """:func:`poseidon.aggregate.basins.search` from the averaged pose, at the object's
-    ``size`` in the cloud, against the floor plane fitted as for :func:`mode_silhouettes`
-    to at most ``basin_floor_points`` floor points (``cams``: the scaled cameras.json);
+    ``size`` in the cloud (the size correction's ratio: the search is not made where that is
+    not applied, as the CAD at another size than the object's fits no basin; hard synthetic
+    seed 19's rocket, its cloud 1.98 times the CAD, was slid under the floor, 5 -> 33 cm),
+    against the floor plane fitted as for :func:`mode_silhouettes` to at most
+    ``basin_floor_points`` floor points (``cams``: the scaled cameras.json);
     ``{"switched": False, "reason"}`` where there is no floor (nothing then says which CAD
     surface the cameras should have seen)."""
     floor_points = read_points(Path(scaled_dir) / "cloud_floor.ply")
@@ -354,8 +357,11 @@ def run(
             candidates = refined.poses
             if conf["basin_search"]:
                 sized = sizing(T_obj2world, cad, cloud, True, conf)
-                size = sized["ratio"] if sized["applied"] else 1.0
-                search = basin_search(T_obj2world, cad, cloud, size, scaled_dir, cams, conf)
+                search = {"switched": False, "reason": f"no size in the cloud: {sized['reason']}"}
+                if sized["applied"]:
+                    search = basin_search(
+                        T_obj2world, cad, cloud, sized["ratio"], scaled_dir, cams, conf
+                    )
                 result["basin_search"] = search
                 T_new = search.pop("T_obj2world", None)
                 if T_new is not None:
