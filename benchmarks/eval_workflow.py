@@ -316,7 +316,9 @@ def report(rows: list[dict]) -> dict:
         "mean_focal_err": mean(rows, "focal_err"),
         "mean_abs_k1_err": mean([{"k": abs(r["k1_err"])} for r in rows if "k1_err" in r], "k"),
         "mean_ray_med_px": mean(rows, "ray_med_px"),
-        "max_ray_max_px": max((r["ray_max_px"] for r in rows if "ray_max_px" in r), default=None),
+        "max_ray_max_px": max(
+            (r["ray_max_px"] for r in rows if r.get("ray_max_px") is not None), default=None
+        ),
         "reproj_below_1px": count("reproj_px", lambda v: v < 1.0),
         "dense_ratio_20": count("dense_ratio", lambda v: v >= 20),
         "dense_med_below_1pct": count("dense_med", lambda v: v < 0.01),
