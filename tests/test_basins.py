@@ -81,7 +81,8 @@ def _axial_offset(T: np.ndarray, T_true: np.ndarray) -> float:
 
 def _search(scene, start: np.ndarray) -> dict:
     return search(
-        start, scene["samples"], scene["normals"], scene["cad"].load_mesh().vertices,
+        start, scene["samples"], scene["normals"],
+        scene.get("vertices", scene["cad"].load_mesh().vertices),
         scene["cad"].symmetry_transforms(), scene["cloud"], scene["floor"], scene["centres"],
         FLOOR, 1.0, CONF,
     )  # fmt: skip
@@ -96,8 +97,9 @@ def _slid(T: np.ndarray, shift: float, turned: bool) -> np.ndarray:
 
 def test_long_axis_and_end_for_end_of_the_bundled_models():
     reg = load_registry()
-    axis, length = long_axis(reg["mousetrap"].load_mesh().vertices)
+    axis, length, centre = long_axis(reg["mousetrap"].load_mesh().vertices)
     assert axis == 2 and length == pytest.approx(0.9906, abs=1e-3)
+    assert np.allclose(centre, 0.0, atol=1e-6)
     flip = end_for_end(2)
     assert np.allclose(flip[:3, :3] @ [0, 0, 1], [0, 0, -1])
     assert np.isclose(np.linalg.det(flip[:3, :3]), 1.0)
@@ -135,6 +137,30 @@ def test_search_brings_a_slid_or_turned_rocket_back(scene, shift, turned):
     assert T[:3, 2] @ T_true[:3, 2] > np.cos(np.deg2rad(3.0))
     assert abs(_axial_offset(T, T_true)) < 0.02
     assert out["best_cost"] < 0.75 * out["current_cost"]
+
+
+@pytest.mark.parametrize("end", [-1.0, 1.0])
+def test_search_turns_a_mesh_with_its_origin_at_one_end_about_its_centre(scene, end):
+    """A user's CAD may have its origin at one end: the search's end-for-end turn is about
+    the model's centre, so the turned starts land on the object, not a length away, and the
+    turned, slid rocket still comes back."""
+    o = make_T(np.eye(3), np.array([0.0, 0.0, end * 0.4953]))  # origin at the tail or nose
+    shifted = {
+        **scene,
+        "samples": apply(o, scene["samples"]),
+        "vertices": apply(o, scene["cad"].load_mesh().vertices),
+    }
+    T_true = scene["T"] @ np.linalg.inv(o)
+    assert long_axis(shifted["vertices"])[2] == pytest.approx(o[:3, 3], abs=1e-3)
+    flip = end_for_end(2, long_axis(shifted["vertices"])[2])
+    turned = apply(flip, shifted["vertices"])
+    assert np.allclose(turned.min(axis=0), shifted["vertices"].min(axis=0), atol=1e-6)
+    assert np.allclose(turned.max(axis=0), shifted["vertices"].max(axis=0), atol=1e-6)
+    out = _search(shifted, _slid(scene["T"], 0.2, True) @ np.linalg.inv(o))
+    assert out["switched"]
+    T = out["T_obj2world"]
+    assert T[:3, 2] @ T_true[:3, 2] > np.cos(np.deg2rad(3.0))
+    assert np.linalg.norm(T[:3, 3] - T_true[:3, 3]) < 0.03
 
 
 def test_search_leaves_the_right_pose_alone(scene):

@@ -22,18 +22,26 @@ from poseidon.geometry.plane import Plane
 from poseidon.geometry.transforms import apply
 
 
-def long_axis(vertices: np.ndarray) -> tuple[int, float]:
-    """The object-frame axis (0, 1, 2) along which the model is longest, and that length."""
-    extent = np.ptp(np.asarray(vertices, dtype=float), axis=0)
-    axis = int(np.argmax(extent))
-    return axis, float(extent[axis])
+def long_axis(vertices: np.ndarray) -> tuple[int, float, np.ndarray]:
+    """The object-frame axis (0, 1, 2) along which the model is longest, that length, and the
+    centre of the model's bounding box (object frame)."""
+    v = np.asarray(vertices, dtype=float)
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    axis = int(np.argmax(hi - lo))
+    return axis, float(hi[axis] - lo[axis]), (lo + hi) / 2.0
 
 
-def end_for_end(axis: int) -> np.ndarray:
-    """The half turn about the next object axis, which turns ``axis`` end for end."""
+def end_for_end(axis: int, centre: np.ndarray | None = None) -> np.ndarray:
+    """The half turn about the next object axis through ``centre`` (the origin where None),
+    which turns ``axis`` end for end and leaves the model where it was: a mesh whose origin
+    is at one end (a user's CAD) would otherwise land a whole length away, out of ICP's
+    reach."""
     other = (axis + 1) % 3
     D = -np.eye(4)
     D[other, other], D[3, 3] = 1.0, 1.0
+    if centre is not None:
+        c = np.asarray(centre, dtype=float)
+        D[:3, 3] = c - D[:3, :3] @ c
     return D
 
 
@@ -90,8 +98,8 @@ def search(
 ) -> dict:
     """ICP of the CAD resized by ``size`` (the object's size in the cloud over its CAD
     size) from ``T_obj2world`` and from it shifted by ``basin_shifts`` of the length along
-    the long axis (:func:`long_axis`) both ways, each also turned end for end where that is
-    no symmetry; every result scored by :func:`two_sided_cost`. The starts run on
+    the long axis (:func:`long_axis`) both ways, each also turned end for end about the
+    model's centre where that is no symmetry; every result scored by :func:`two_sided_cost`. The starts run on
     ``icp_probe_points`` of the cloud; the first and the cheapest other one then finish on
     the whole cloud, and those two results are compared. Returns a report with
     ``switched`` (the best start beats the current one's result by ``basin_margin``),
@@ -100,10 +108,10 @@ def search(
     S = size * np.asarray(samples, dtype=float)
     tau = size * conf["icp_cost_tau_m"]
     scene = cKDTree(np.vstack([cloud, floor_points]))
-    axis, length = long_axis(vertices)
+    axis, length, centre = long_axis(vertices)
     turns = [np.eye(4)]
     if not is_symmetry(end_for_end(axis), symmetries):
-        turns.append(end_for_end(axis))
+        turns.append(end_for_end(axis, size * centre))
     fractions = [0.0] + [s * f for f in conf["basin_shifts"] for s in (-1.0, 1.0)]
     n_probe = conf.get("icp_probe_points", 0)
     probe = cloud
@@ -117,10 +125,10 @@ def search(
     tried = []
     for t, turn in enumerate(turns):
         for fraction in fractions:
-            D = turn.copy()
-            D[axis, 3] = fraction * size * length
+            D, shift = turn.copy(), fraction * size * length
+            D[axis, 3] += shift
             T, cost = fitted(np.asarray(T_obj2world, dtype=float) @ D, probe)
-            tried.append({"end_for_end": bool(t), "shift_m": D[axis, 3], "T": T, **cost})
+            tried.append({"end_for_end": bool(t), "shift_m": shift, "T": T, **cost})
     best = min(tried[1:], key=lambda r: r["cost"])
     for r in (tried[0], best):  # both finish on the whole cloud before they are compared
         r["T"], cost = fitted(r["T"], cloud)
