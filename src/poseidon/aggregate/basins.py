@@ -99,9 +99,10 @@ def search(
     """ICP of the CAD resized by ``size`` (the object's size in the cloud over its CAD
     size) from ``T_obj2world`` and from it shifted by ``basin_shifts`` of the length along
     the long axis (:func:`long_axis`) both ways, each also turned end for end about the
-    model's centre where that is no symmetry; every result scored by :func:`two_sided_cost`. The starts run on
-    ``icp_probe_points`` of the cloud; the first and the cheapest other one then finish on
-    the whole cloud, and those two results are compared. Returns a report with
+    model's centre where that is no symmetry; every result scored by
+    :func:`two_sided_cost`. The starts run on ``icp_probe_points`` of the cloud; the first
+    and the cheapest other one then finish on the whole cloud, and those two results are
+    compared. Returns a report with
     ``switched`` (the best start beats the current one's result by ``basin_margin``),
     ``T_obj2world`` (the best result, where switched, else None), the costs, and the
     chosen ``end_for_end`` and ``shift_m``."""
