@@ -565,7 +565,9 @@ burial:
       # anything that pins its size, so a few per cent of size error on its narrow width moves
       # its buried end by that much of its visible height; whole drums and depth charges on end
       # reach 1.4-1.6. Every upright mousetrap of the synthetic dives (1.9-3.0) came out 6-23
-      # cm off. Prior 10 cm per unit.
+      # cm off when this was fitted; since the basin search (506b22a) the most slender ones
+      # (2.4-3.2) are 1.1-4.4 cm off and those 5-11 cm off stand at 1.6-2.2, so this term now
+      # flags right rockets too (README, "Hard 0-4 again"). Prior 10 cm per unit.
       upright_slender: 0.080
     threshold_m: 0.092
   # Random seed of the plane RANSAC and the bootstrap.

@@ -313,7 +313,8 @@ def upright_slenderness(verts_obj: np.ndarray, T_obj2floor: np.ndarray) -> dict:
     down) shows the cloud a top that is taller than anything horizontal, and a few per cent
     of size error on its narrow width moves the buried end by that much of its visible
     height. Every upright mousetrap of the synthetic dives (ratio 1.9-3.0) came out 6-23 cm
-    off; lying objects and standing drums stay below 1.5."""
+    off before the basin search (after it, 1.1-11 cm); lying objects and standing drums stay
+    below 1.5."""
     up = apply(T_obj2floor, verts_obj)
     up = up[up[:, 2] > 0]
     if len(up) < 3:
