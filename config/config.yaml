@@ -503,10 +503,11 @@ burial:
   # (2 objects each, ICP on, as the workflow runs: 10 objects), each weight shrunk towards its
   # prior, the threshold 0.8 of the lowest predicted error of an object more than 10 cm off;
   # reported on hard seeds 5-9 and 10-14 and normal seeds 0-9 and 10-19, which the fit never
-  # saw: benchmarks/figures/calibrate_confidence-832-*.json (README). Fitted before the dense
-  # edge trim (01a7f66); on the trimmed clouds every set is data it never saw: with it, every
-  # object more than 10 cm off is flagged on all five sets (eval_workflow-*-5606e28.json, and
-  # with the cloud's fit measured to the CAD's surface, eval_workflow-*-7a4d560.json).
+  # saw: benchmarks/figures/calibrate_confidence-832-*.json (docs/EVALUATION.md). Fitted
+  # before the dense edge trim (01a7f66); on the trimmed clouds every set is data it never
+  # saw: with it, every object more than 10 cm off is flagged on all five sets
+  # (eval_workflow-*-5606e28.json, and with the cloud's fit measured to the CAD's surface,
+  # eval_workflow-*-7a4d560.json).
   # Calibrated for refine_pose.icp: true. With ICP off the flag is not to be relied on (at
   # 5606e28 it caught 0 of 5 hard objects more than 10 cm off on seeds 5-9, 3 of 3 on 10-14).
   confidence:
@@ -567,7 +568,7 @@ burial:
       # reach 1.4-1.6. Every upright mousetrap of the synthetic dives (1.9-3.0) came out 6-23
       # cm off when this was fitted; since the basin search (506b22a) the most slender ones
       # (2.4-3.2) are 1.1-4.4 cm off and those 5-11 cm off stand at 1.6-2.2, so this term now
-      # flags right rockets too (README, "Hard 0-4 again"). Prior 10 cm per unit.
+      # flags right rockets too (docs/EVALUATION.md, "Hard 0-4 again"). Prior 10 cm per unit.
       upright_slender: 0.080
     threshold_m: 0.092
   # Random seed of the plane RANSAC and the bootstrap.

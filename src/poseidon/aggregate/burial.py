@@ -159,7 +159,7 @@ def run(
             print(
                 "warning: the pose is not refined by ICP (refine_pose.icp: false); the "
                 "low_confidence flag is calibrated with ICP on and can miss failures "
-                "without it (README, burial confidence)",
+                "without it (README: How far to trust a depth)",
                 file=sys.stderr,
             )
         sigma = depth_sigma(evidence["depth_bootstrap_std_m"], trust["predicted_error_m"])
