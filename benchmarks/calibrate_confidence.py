@@ -11,6 +11,9 @@ poseidon.aggregate.confidence's default (few objects fail, so the data alone can
 weights; ``--hold`` keeps a term at its prior where the fit set barely shows it), then the
 flag threshold: the lowest predicted error among the fitted objects whose error exceeds
 ``--bad`` (10 cm), less ``--margin``, so that each is flagged.
+With ``--shipped`` nothing is fitted: config.yaml's weights and threshold are scored on the
+``--report`` folders, with the evidence terms as the code now computes them from each
+``burial.json`` (a change to a term is measured without rerunning burial).
 Prints and writes, for both sets: the recall of errors above ``--bad``, the share of flagged
 objects whose error is below ``--good`` (5 cm), the mean error of the unflagged objects and how
 often the burial depth interval holds the true depth.
@@ -113,9 +116,33 @@ def figures(records: list[dict], pred: np.ndarray, threshold: float, args) -> di
     }
 
 
+def fit(args, prior: np.ndarray) -> tuple:
+    """The weights fitted on ``--fit`` and the threshold that flags each of its objects more
+    than ``--bad`` off: (weights, threshold, records, failed objects, predicted errors)."""
+    fit_rec, fit_failed = collect(args.fit, args.fit_no_icp)
+    if len(fit_rec) < 2:
+        raise SystemExit(
+            f"need 2 or more objects with a burial error to fit on, got {len(fit_rec)}"
+        )
+    X, y = design(fit_rec), np.array([r["error_m"] for r in fit_rec])
+    held = np.array([n in args.hold for n in NAMES])
+    w = prior.copy()
+    w[~held] = fit_weights(X[:, ~held], y - X[:, held] @ prior[held], prior[~held], args.shrink)
+    pred = X @ w
+    big = y > args.bad
+    scale = 1.0 - args.margin if big.any() else 1.0 + args.margin
+    threshold = scale * float(pred[big].min() if big.any() else pred.max())
+    return w, threshold, fit_rec, fit_failed, pred
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--fit", type=Path, nargs="+", required=True, help="work folders")
+    parser.add_argument("--fit", type=Path, nargs="+", default=[], help="work folders")
+    parser.add_argument(
+        "--shipped",
+        action="store_true",
+        help="no fit: score config.yaml's weights and threshold on the --report folders",
+    )
     parser.add_argument("--report", type=Path, nargs="*", default=[], help="work folders")
     parser.add_argument("--fit-no-icp", action="store_true", help="fit also on no_icp/ reruns")
     parser.add_argument(
@@ -137,23 +164,20 @@ def main() -> None:
     )
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args()
+    if not args.fit and not args.shipped:
+        parser.error("--fit is needed unless --shipped")
     conf = yaml.safe_load((REPO / "config" / "config.yaml").read_text())["burial"]
     args.z = conf.get("interval_z", BURIAL_CONF["interval_z"])
     prior = np.array([float(CONFIDENCE_CONF["weights"].get(n, 0.0)) for n in NAMES])
 
-    fit_rec, fit_failed = collect(args.fit, args.fit_no_icp)
-    if len(fit_rec) < 2:
-        raise SystemExit(
-            f"need 2 or more objects with a burial error to fit on, got {len(fit_rec)}"
-        )
-    X, y = design(fit_rec), np.array([r["error_m"] for r in fit_rec])
-    held = np.array([n in args.hold for n in NAMES])
-    w = prior.copy()
-    w[~held] = fit_weights(X[:, ~held], y - X[:, held] @ prior[held], prior[~held], args.shrink)
-    pred = X @ w
-    big = y > args.bad
-    scale = 1.0 - args.margin if big.any() else 1.0 + args.margin
-    threshold = scale * float(pred[big].min() if big.any() else pred.max())
+    if args.shipped:
+        shipped = conf.get("confidence", {})
+        weights = {**CONFIDENCE_CONF["weights"], **shipped.get("weights", {})}
+        w = np.array([float(weights[n]) for n in NAMES])
+        threshold = float(shipped.get("threshold_m", CONFIDENCE_CONF["threshold_m"]))
+        fit_rec, fit_failed, pred = [], 0, None
+    else:
+        w, threshold, fit_rec, fit_failed, pred = fit(args, prior)
     out = {
         "fitted_on": [str(p) for p in args.fit],
         "reported_on": [str(p) for p in args.report],
@@ -166,9 +190,12 @@ def main() -> None:
         "held_at_prior": args.hold,
         "config_weights": conf.get("confidence", {}).get("weights"),
         "threshold_m": threshold,
-        "fit": {**figures(fit_rec, pred, threshold, args), "n_failed": fit_failed},
+        "shipped": args.shipped,
     }
-    sets = [("fit", fit_rec, pred)]
+    sets = []
+    if not args.shipped:
+        out["fit"] = {**figures(fit_rec, pred, threshold, args), "n_failed": fit_failed}
+        sets.append(("fit", fit_rec, pred))
     reports = [("report", False)] + ([("report_no_icp", True)] if args.report_no_icp else [])
     for name, no_icp in reports:
         rep_rec, rep_failed = collect(args.report, no_icp, icp=not no_icp)
