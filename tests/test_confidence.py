@@ -373,6 +373,21 @@ def test_an_icp_move_the_masks_confirm_stops_counting_against_the_object():
     assert terms(short)["silhouette_poor"] == pytest.approx(0.05)
 
 
+def test_a_silhouette_just_past_the_knee_confirms_little_of_an_icp_move():
+    """Normal seed 28's rocket: 18.8 cm off, ICP moved its depth 7.3 cm and its silhouette
+    IoU from 0.274 to 0.656, just past the 0.65 knee. A hard knee excused the whole move;
+    the confirmation now grows over 0.65-0.70."""
+    conf = {"weights": {"icp_depth_change": 1.0}, "threshold_m": 0.1}
+    moved = {**EVIDENCE, "icp_depth_change_m": 0.073, "silhouette_iou_monocular": 0.274}
+    expected = {0.64: 0.073, 0.656: 0.073 * 0.88, 0.675: 0.073 * 0.5, 0.70: 0.0, 0.9: 0.0}
+    for iou, error in expected.items():
+        got = predicted_error({**moved, "silhouette_iou": iou}, conf)
+        assert got == pytest.approx(error, abs=1e-9), iou
+    # the gain still counts: at a full fit, half the 0.1 gain excuses half the move
+    half = {**moved, "silhouette_iou": 0.75, "silhouette_iou_monocular": 0.70}
+    assert predicted_error(half, conf) == pytest.approx(0.0365)
+
+
 def test_a_slender_object_standing_on_end_is_flagged_where_a_lying_one_is_not():
     """A 0.99 m rocket of 0.18 m width, nose down and a third buried, stands 3.6 widths tall
     above the floor: its size is pinned only by its narrow width, so its buried end is not

@@ -59,13 +59,14 @@ def _mostly_unseen(e: Mapping) -> float:
 SILHOUETTE_GAIN = 0.1
 """Gain in the median silhouette IoU (final pose against the monocular consensus) at which
 a depth change by ICP no longer counts against the object, where the final silhouette also
-fits (:data:`SILHOUETTE_KNEE`): ICP then moved the CAD to where the masks see it, repairing a
-monocular range error (at hard difficulty the scale, and with it every monocular range, is
-often 10-30 % off; one hard mousetrap's 47 cm monocular error went to 1.4 cm). A shift of a
-tenth of the object's size at a few metres costs about 0.15 of IoU (tests/test_silhouette.py),
-so a gain of 0.1 is a move the images confirm, not mask noise: both poses are scored on the
-same masks. A gain alone is not enough: ICP often moves the right way and stops short (four
-hard mousetraps gained 0.10-0.25 and were still 10-22 cm off, at IoU 0.56-0.63)."""
+fits (:data:`SILHOUETTE_KNEE`, :data:`SILHOUETTE_FIT_RAMP`): ICP then moved the CAD to where
+the masks see it, repairing a monocular range error (at hard difficulty the scale, and with
+it every monocular range, is often 10-30 % off; one hard mousetrap's 47 cm monocular error
+went to 1.4 cm). A shift of a tenth of the object's size at a few metres costs about 0.15 of
+IoU (tests/test_silhouette.py), so a gain of 0.1 is a move the images confirm, not mask
+noise: both poses are scored on the same masks. A gain alone is not enough: ICP often moves
+the right way and stops short (four hard mousetraps gained 0.10-0.25 and were still 10-22 cm
+off, at IoU 0.56-0.63)."""
 
 SILHOUETTE_KNEE = 0.65
 """Median silhouette IoU below which the final pose does not fit the masks: the objects
@@ -73,21 +74,34 @@ within 5 cm of the truth on hard synthetic dives, whose masks are convex hulls o
 segmentation of 0.76 mean Dice, reached 0.67-0.85; those more than 10 cm off 0.56-0.63."""
 
 
-def _silhouette_fits(e: Mapping) -> bool:
+SILHOUETTE_FIT_RAMP = 0.05
+"""Width of silhouette IoU above :data:`SILHOUETTE_KNEE` over which the final fit comes to
+confirm an ICP move in full (0.65 -> 0.70, where the right objects of the hard fit set
+begin, at 0.67): a fit just past the knee confirms little. With a hard knee a rocket 18.8 cm
+off on a held-out normal dive (IoU 0.656, a 7.3 cm move; normal seed 28) had its move fully
+excused and went unflagged."""
+
+
+def _silhouette_fit(e: Mapping) -> float:
+    """How far the final silhouette fits the masks, 0 at :data:`SILHOUETTE_KNEE` (or without
+    silhouettes) to 1 at :data:`SILHOUETTE_FIT_RAMP` above it."""
     iou = e.get("silhouette_iou")
-    return iou is not None and iou >= SILHOUETTE_KNEE
+    if iou is None:
+        return 0.0
+    return min(max((iou - SILHOUETTE_KNEE) / SILHOUETTE_FIT_RAMP, 0.0), 1.0)
 
 
 def _icp_depth_change(e: Mapping) -> float:
-    """|depth change by ICP|, scaled down linearly to 0 as ICP improves the silhouette fit
-    by up to :data:`SILHOUETTE_GAIN`, where the final silhouette fits; in full otherwise
-    (no silhouette evidence, a poor final fit, or a move that made the fit worse)."""
+    """|depth change by ICP|, less the share the masks confirm: the silhouette's gain over
+    the monocular one (in full at :data:`SILHOUETTE_GAIN`) times how well the final
+    silhouette fits (:func:`_silhouette_fit`). In full without silhouette evidence, with a
+    final fit below the knee, or where the move made the fit worse."""
     change = abs(e["icp_depth_change_m"])
     mono = e.get("silhouette_iou_monocular")
-    if mono is None or not _silhouette_fits(e):
+    if mono is None or e.get("silhouette_iou") is None:
         return change
-    gain = e["silhouette_iou"] - mono
-    return change * min(max(1.0 - gain / SILHOUETTE_GAIN, 0.0), 1.0)
+    gain = min(max((e["silhouette_iou"] - mono) / SILHOUETTE_GAIN, 0.0), 1.0)
+    return change * (1.0 - gain * _silhouette_fit(e))
 
 
 def _silhouette_poor(e: Mapping) -> float:
